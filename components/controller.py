@@ -1,0 +1,175 @@
+"""Adaptive backstepping controller with slip compensation (Eqs. 4-9, BPNN Eqs. 10-24).
+
+A discrete block: it samples the reference, the measured pose and the slip estimates at
+t and its drive-wheel commands hold over [t, t + h).
+
+Slip compensation (not specified in the paper; a consistent choice, see
+``../shared/design/paper-notes.md``): the pose errors (Eq. 4) use the course angle
+theta + phi_hat, and the controller's (v, omega) (Eq. 8) are converted into drive-wheel
+speeds that produce them under the estimated slip:
+wL = (v cos(phi_hat) - b omega/2) / (r (1 - iL_hat)),
+wR = (v cos(phi_hat) + b omega/2) / (r (1 - iR_hat)).
+Estimated slip ratios are clipped to [0, ``slip_max``] before use.
+
+Wheel limits: the command |r w| <= ``v_track_max``.  ``saturation = "clip"`` (default)
+clips each track on its own; ``"scale"`` scales both tracks by the same factor, which
+keeps the turn radius.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from .block import Block, Var
+from .bpnn import BPNN, JACOBIANS
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to [-pi, pi)."""
+    return a - 2.0 * math.pi * math.floor((a + math.pi) / (2.0 * math.pi))
+
+
+def pose_error(Xr: float, Yr: float, thr: float, X: float, Y: float, th: float):
+    """Eq. (4): the reference pose in the robot frame; the heading error wrapped."""
+    dx, dy = Xr - X, Yr - Y
+    c, s = math.cos(th), math.sin(th)
+    return c * dx + s * dy, -s * dx + c * dy, wrap_angle(thr - th)
+
+
+def backstepping(e, v_r: float, omega_r: float, k1: float, k2: float, k3: float):
+    """Eq. (8): the auxiliary control (v, omega)."""
+    x_e, y_e, th_e = e
+    return (v_r * math.cos(th_e) + k1 * x_e,
+            omega_r + k2 * v_r * y_e + k3 * v_r * math.sin(th_e))
+
+
+def lyapunov(e, k2: float) -> float:
+    """Eq. (6): V1 = (x_e^2 + y_e^2)/2 + (1 - cos theta_e)/k2."""
+    x_e, y_e, th_e = e
+    return 0.5 * (x_e * x_e + y_e * y_e) + (1.0 - math.cos(th_e)) / k2
+
+
+_REF = ("X_r", "Y_r", "theta_r", "v_r", "omega_r")
+_MEAS = ("X", "Y", "theta")
+_SLIP = ("iL_hat", "iR_hat", "phi_hat")
+_ALL_INPUTS = _REF + _MEAS + _SLIP
+# Outputs change only in step(): setting an input never changes an output at the same
+# instant, so no output depends directly on an input (FMI ModelStructure dependencies="").
+
+
+class Controller(Block):
+    NAME = "controller"
+    CONTINUOUS = False
+    PARAMETERS = (
+        Var("b", "m", "Track centre distance", 0.5, min=0.0, open_min=True),
+        Var("r", "m", "Drive-wheel radius", 0.1, min=0.0, open_min=True),
+        Var("k1", "1/s", "Initial gain k1 (Eq. 8)", 5.0, min=0.0, open_min=True),
+        Var("k2", "1/m2", "Initial gain k2 (Eq. 8)", 50.0, min=0.0, open_min=True),
+        Var("k3", "1/m", "Initial gain k3 (Eq. 8)", 10.0, min=0.0, open_min=True),
+        Var("adaptive", "", "Tune the gains online with the BPNN", True, kind="boolean"),
+        Var("compensate", "", "Compensate slip with the slip inputs", False, kind="boolean"),
+        Var("eta", "1", "BPNN learning rate", 0.2, min=0.0),
+        Var("alpha", "1", "BPNN momentum (inertia) coefficient", 0.05, min=0.0, max=1.0,
+            open_max=True),
+        Var("w_theta", "1", "Weight of the heading error in the BPNN cost", 0.1, min=0.0),
+        Var("k_min_frac", "1", "Gain floor as a fraction of the initial gain", 0.1, min=0.0,
+            max=1.0, open_min=True),
+        Var("nn_seed", "1", "Seed of the BPNN initial weights", 0, kind="integer", min=0),
+        Var("nn_weight_scale", "1", "Initial BPNN weights uniform in [-s, s]", 0.5, min=0.0),
+        Var("jacobian", "", "BPNN plant Jacobian: sign or analytic", "sign", kind="string",
+            choices=JACOBIANS),
+        Var("v_track_max", "m/s", "Track speed command limit |r w|", 0.5, min=0.0,
+            open_min=True),
+        Var("saturation", "", "Wheel limit: clip each track, or scale both", "clip",
+            kind="string", choices=("clip", "scale")),
+        Var("slip_max", "1", "Estimated slip ratios are clipped to [0, slip_max]", 0.9,
+            min=0.0, max=1.0, open_max=True),
+    )
+    INPUTS = (
+        Var("X_r", "m", "Reference X", 1.0),
+        Var("Y_r", "m", "Reference Y", 0.0),
+        Var("theta_r", "rad", "Reference heading", math.pi / 3),
+        Var("v_r", "m/s", "Reference speed", 0.2),
+        Var("omega_r", "rad/s", "Reference turn rate", 0.0),
+        Var("X", "m", "Measured X", 1.2),
+        Var("Y", "m", "Measured Y", 0.2),
+        Var("theta", "rad", "Measured heading", math.pi / 2),
+        Var("iL_hat", "1", "Left slip ratio used for compensation", 0.0),
+        Var("iR_hat", "1", "Right slip ratio used for compensation", 0.0),
+        Var("phi_hat", "rad", "Slip-rotation angle used for compensation", 0.0),
+    )
+    OUTPUTS = (
+        Var("wL", "rad/s", "Left drive-wheel speed command", 0.0, depends_on=()),
+        Var("wR", "rad/s", "Right drive-wheel speed command", 0.0, depends_on=()),
+        Var("vL_cmd", "m/s", "Left track speed command r wL", 0.0, depends_on=()),
+        Var("vR_cmd", "m/s", "Right track speed command r wR", 0.0, depends_on=()),
+        Var("v", "m/s", "Auxiliary control v (Eq. 8)", 0.0, depends_on=()),
+        Var("omega", "rad/s", "Auxiliary control omega (Eq. 8)", 0.0, depends_on=()),
+        Var("k1_out", "1/s", "Gain k1 in use", 5.0, depends_on=()),
+        Var("k2_out", "1/m2", "Gain k2 in use", 50.0, depends_on=()),
+        Var("k3_out", "1/m", "Gain k3 in use", 10.0, depends_on=()),
+        Var("x_e", "m", "Longitudinal error (Eq. 4)", 0.0, depends_on=()),
+        Var("y_e", "m", "Lateral error (Eq. 4)", 0.0, depends_on=()),
+        Var("theta_e", "rad", "Heading (course) error (Eq. 4)", 0.0, depends_on=()),
+    )
+
+    def setup(self) -> None:
+        p = self.params
+        self.k0 = (p["k1"], p["k2"], p["k3"])
+        self.nn = BPNN(
+            self.k0, eta=p["eta"], alpha=p["alpha"], seed=p["nn_seed"],
+            weight_scale=p["nn_weight_scale"], w_theta=p["w_theta"],
+            k_min_frac=p["k_min_frac"], jacobian=p["jacobian"],
+        ) if p["adaptive"] else None
+
+    def wheel_speeds(self, v: float, omega: float, iL: float, iR: float, phi: float):
+        """Drive-wheel speeds for (v, omega) under the given slip, then the limits."""
+        p = self.params
+        b, r, vmax = p["b"], p["r"], p["v_track_max"]
+        smax = p["slip_max"]
+        iL, iR = min(max(iL, 0.0), smax), min(max(iR, 0.0), smax)
+        v_body = v * math.cos(phi)
+        vL = (v_body - 0.5 * b * omega) / (1.0 - iL)
+        vR = (v_body + 0.5 * b * omega) / (1.0 - iR)
+        if p["saturation"] == "scale":
+            peak = max(abs(vL), abs(vR))
+            if peak > vmax:
+                vL, vR = vL * vmax / peak, vR * vmax / peak
+        else:
+            vL, vR = max(-vmax, min(vmax, vL)), max(-vmax, min(vmax, vR))
+        return vL / r, vR / r
+
+    def compute(self, h: float, u: dict[str, float]) -> None:
+        self.check_inputs({k: u[k] for k in _ALL_INPUTS})
+        comp = self.params["compensate"]
+        phi = u["phi_hat"] if comp else 0.0
+        e = pose_error(u["X_r"], u["Y_r"], u["theta_r"], u["X"], u["Y"], u["theta"] + phi)
+        k = self.nn.gains(e, u["v_r"], h) if self.nn is not None else self.k0
+        v, omega = backstepping(e, u["v_r"], u["omega_r"], *k)
+        if comp:
+            wL, wR = self.wheel_speeds(v, omega, u["iL_hat"], u["iR_hat"], phi)
+        else:
+            wL, wR = self.wheel_speeds(v, omega, 0.0, 0.0, 0.0)
+        r = self.params["r"]
+        self.outputs.update(
+            wL=wL, wR=wR, vL_cmd=r * wL, vR_cmd=r * wR, v=v, omega=omega,
+            k1_out=k[0], k2_out=k[1], k3_out=k[2], x_e=e[0], y_e=e[1], theta_e=e[2],
+        )
+
+    def initialize(self, t0: float, inputs: dict[str, float]) -> None:
+        """Outputs at t0 before the first sample: wheels at rest, the initial gains."""
+        self.outputs.update(k1_out=self.k0[0], k2_out=self.k0[1], k3_out=self.k0[2])
+
+    def step(self, t: float, h: float, inputs: dict[str, float]) -> None:
+        self.compute(h, inputs)
+
+    def get_state(self) -> dict[str, Any]:
+        state = super().get_state()
+        state["nn"] = None if self.nn is None else self.nn.get_state()
+        return state
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state(state)
+        if self.nn is not None and state.get("nn") is not None:
+            self.nn.set_state(state["nn"])

@@ -1,0 +1,95 @@
+"""Metrics of a closed-loop run, computed from the recorded time series.
+
+Alignment: the recorder writes one row per communication point t_k, after the step that
+ends there.  A continuous block's outputs (the plant) in row k are its values at t_k; a
+discrete block's outputs (reference, observer, controller) in row k+1 are those it computed
+from its samples at t_k and held over [t_k, t_k+1).  Every metric at sample t_k therefore
+pairs plant row k with the discrete blocks' row k+1, for k = 0 .. N-1.
+
+Definitions (SI units; degrees where the name says so):
+- P = sqrt(x_e^2 + y_e^2), the distance between the reference point and the true robot
+  position (rotation invariant, so frame-free).
+- x_e, y_e: Eq. (4) from the true pose; theta_e: course error theta_r - (theta + phi), the
+  reference direction against the true direction of travel (= heading error without slip).
+- rms_pos over 0-30 s, rms_pos_5_30 over 5-30 s, rms_pos_turn over the turn 10-20 s,
+  final_pos = P at the last sample.
+- rms_est_iL, rms_est_iR, rms_est_phi_deg: RMS estimation errors for t >= 2 s.
+- tv_*: total variation per second, sum |x(k+1) - x(k)| / duration, of the estimates and
+  of the sliding surfaces (a measure of chattering).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+EST_START = 2.0
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else math.nan
+
+
+def _tv(x: np.ndarray, duration: float) -> float:
+    return float(np.sum(np.abs(np.diff(x))) / duration) if x.size > 1 else math.nan
+
+
+def aligned(series: Mapping[str, np.ndarray], continuous=("plant",)) -> dict[str, np.ndarray]:
+    """Per-sample signals: continuous blocks' rows 0..N-1, discrete blocks' rows 1..N."""
+    out = {"time": np.asarray(series["time"])[:-1]}
+    for name, values in series.items():
+        if name == "time":
+            continue
+        values = np.asarray(values)
+        out[name] = values[:-1] if name.split(".")[0] in continuous else values[1:]
+    return out
+
+
+def compute_metrics(series: Mapping[str, np.ndarray]) -> dict[str, float]:
+    """All metrics of one run (see the module docstring)."""
+    s = aligned(series)
+    t = s["time"]
+    dx = s["reference.X_r"] - s["plant.X"]
+    dy = s["reference.Y_r"] - s["plant.Y"]
+    th = s["plant.theta"]
+    c, sn = np.cos(th), np.sin(th)
+    x_e, y_e = c * dx + sn * dy, -sn * dx + c * dy
+    theta_e = _wrap(s["reference.theta_r"] - th - s["plant.phi"])
+    P = np.hypot(dx, dy)
+
+    def window(lo: float, hi: float | None = None) -> np.ndarray:
+        eps = 1e-9
+        mask = t >= lo - eps
+        if hi is not None:
+            mask &= t <= hi + eps
+        return mask
+
+    m = {
+        "rms_pos": _rms(P),
+        "rms_pos_5_30": _rms(P[window(5.0, 30.0)]),
+        "rms_pos_turn": _rms(P[window(10.0, 20.0)]),
+        "final_pos": float(P[-1]),
+        "rms_xe": _rms(x_e),
+        "rms_ye": _rms(y_e),
+        "rms_theta_e": _rms(theta_e),
+        "max_track_speed": float(np.max(np.abs(np.concatenate(
+            [s["controller.vL_cmd"], s["controller.vR_cmd"]])))),
+    }
+    est = window(EST_START)
+    duration = float(t[est][-1] - t[est][0]) if est.sum() > 1 else math.nan
+    pairs = {"iL": "iL_hat", "iR": "iR_hat", "phi": "phi_hat"}
+    for truth, hat in pairs.items():
+        err = s[f"observer.{hat}"][est] - s[f"plant.{truth}"][est]
+        scale = 180.0 / math.pi if truth == "phi" else 1.0
+        suffix = "_deg" if truth == "phi" else ""
+        m[f"rms_est_{truth}{suffix}"] = _rms(err) * scale
+        m[f"tv_{hat}{suffix}"] = _tv(s[f"observer.{hat}"][est] * scale, duration)
+    for surface in ("s1", "s2", "s3", "s4"):
+        m[f"tv_{surface}"] = _tv(s[f"observer.{surface}"][est], duration)
+    return m

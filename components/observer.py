@@ -1,0 +1,212 @@
+"""Soft-switching sliding mode observer of track slip and slip-rotation (Eqs. 28-35).
+
+Measured signals: X, Y, theta and the forward speed v_x (mean over the last step), plus
+the drive-wheel commands wL, wR that were held over the last step.
+
+Corrections and design choices (``../shared/design/paper-notes.md``):
+
+- Eq. (30)-(31): the linear gain of every channel is k_g2 (the paper prints k_g1 and
+  k_g4 by mistake); "eq" is the low-pass-filtered equivalent control.
+- iL_hat = 1 + u2_eq b/(2 r wL); the paper's iR formula has a sign error:
+  iR_hat = 1 - u3_eq b/(2 r wR).
+- phi from the X channel alone divides by v_x sin(theta), zero on the whole last segment:
+  a Y channel is added (Y_hat' = v_x sin(theta) + u4), then
+  v_y_hat = -u1_eq sin(theta) + u4_eq cos(theta), phi_hat = atan(v_y_hat / v_x).
+- Standstill guard: a slip ratio is held at its last estimate while the filtered track
+  command |r w| is below ``v_min`` (and phi_hat while |v_x| < v_min).  The denominators
+  (wL, wR, v_x) are filtered with the same low-pass filter as the equivalent controls.
+  An abrupt change of the wheel commands (a stop) perturbs the estimate for the few steps
+  the equivalent control needs to follow it.
+- Switching: Eq. (34) soft switching with a constant boundary layer (``xi_pos`` for the
+  X/Y channels, ``xi_ang`` for the heading channels), or ``switching = "sign"``.
+
+Sampled-data design (the observer only gets measurements every communication step h):
+at each sample t_k it first propagates its estimates over the step that has just ended,
+[t_{k-1}, t_k], with the observer model of Eq. (28) using what is known about that step
+from both of its ends: the mean forward speed v_x(k) (an input), the exact mean of
+cos/sin(theta) for a heading that moves linearly from theta(k-1) to theta(k), and the
+correction u(k-1) that was held over it.  Then the sliding surfaces s = measured -
+estimated are formed and the new corrections u(k) follow from Eq. (30)/(34).  In the
+boundary layer the discrete loop s(k+1) = s(k) + h (d - u(s(k))) settles without
+overshoot when h * (pi k_g / (2 xi) + k_g2) <= 1; the defaults (h = 0.1 s) satisfy this
+with xi_ang = 0.45 rad and xi_pos = 0.035 m.  With the paper's thin boundary layer (or
+sign switching) this loop chatters between +-k_g at the sampling rate.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from .block import Block, ParameterError, Var
+from .filters import LowPass, tustin_lowpass
+
+SWITCHING = ("soft", "sign")
+
+
+def soft_sign(s: float, xi: float) -> float:
+    """Eq. (34): sgn(s) outside the boundary layer |s| >= xi, sin(pi s / (2 xi)) inside."""
+    if s >= xi:
+        return 1.0
+    if s <= -xi:
+        return -1.0
+    return math.sin(0.5 * math.pi * s / xi)
+
+
+def sign(s: float) -> float:
+    return 1.0 if s > 0 else -1.0 if s < 0 else 0.0
+
+
+def mean_cos_sin(th0: float, th1: float) -> tuple[float, float]:
+    """Mean of cos and sin over a heading moving linearly from th0 to th1."""
+    d = th1 - th0
+    if abs(d) < 1e-6:
+        m = 0.5 * (th0 + th1)
+        k = 1.0 - d * d / 24.0  # series of sin(d/2)/(d/2)
+        return k * math.cos(m), k * math.sin(m)
+    return (math.sin(th1) - math.sin(th0)) / d, (math.cos(th0) - math.cos(th1)) / d
+
+
+_OUT_CHANNELS = ("u1", "u2", "u3", "u4", "wL", "wR", "v")
+
+
+class Observer(Block):
+    NAME = "observer"
+    CONTINUOUS = False
+    PARAMETERS = (
+        Var("b", "m", "Track centre distance", 0.5, min=0.0, open_min=True),
+        Var("r", "m", "Drive-wheel radius", 0.1, min=0.0, open_min=True),
+        Var("kg1", "m/s", "Switching gain of the X and Y channels", 0.2, min=0.0,
+            open_min=True),
+        Var("kg2", "1/s", "Linear gain of every channel", 1.0, min=0.0),
+        Var("kg3", "rad/s", "Switching gain of the left heading channel", 2.5, min=0.0,
+            open_min=True),
+        Var("kg4", "rad/s", "Switching gain of the right heading channel", 2.5, min=0.0,
+            open_min=True),
+        Var("xi_pos", "m", "Boundary layer of the X and Y channels (Eq. 34)", 0.035,
+            min=0.0, open_min=True),
+        Var("xi_ang", "rad", "Boundary layer of the heading channels (Eq. 34)", 0.45,
+            min=0.0, open_min=True),
+        Var("switching", "", "soft (Eq. 34) or sign (Eq. 30)", "soft", kind="string",
+            choices=SWITCHING),
+        Var("tau", "s", "Time constant of the low-pass filter Q(s) (Eq. 35)", 0.04,
+            min=0.0, open_min=True),
+        Var("v_min", "m/s", "Standstill guard on |r w| and |v_x|", 0.01, min=0.0,
+            open_min=True),
+        Var("iL0", "1", "Initial estimate of iL", 0.0, min=0.0, max=1.0, open_max=True),
+        Var("iR0", "1", "Initial estimate of iR", 0.0, min=0.0, max=1.0, open_max=True),
+        Var("phi0", "rad", "Initial estimate of phi", 0.0, min=-math.pi / 2,
+            max=math.pi / 2, open_min=True, open_max=True),
+    )
+    INPUTS = (
+        Var("X", "m", "Measured X", 1.2),
+        Var("Y", "m", "Measured Y", 0.2),
+        Var("theta", "rad", "Measured heading", math.pi / 2),
+        Var("v_x", "m/s", "Measured forward speed (mean over the last step)", 0.0),
+        Var("wL", "rad/s", "Left drive-wheel command held over the last step", 0.0),
+        Var("wR", "rad/s", "Right drive-wheel command held over the last step", 0.0),
+    )
+    OUTPUTS = (
+        Var("iL_hat", "1", "Estimated left slip ratio", 0.0, depends_on=()),
+        Var("iR_hat", "1", "Estimated right slip ratio", 0.0, depends_on=()),
+        Var("phi_hat", "rad", "Estimated slip-rotation angle", 0.0, depends_on=()),
+        Var("s1", "m", "Sliding surface X - X_hat", 0.0, depends_on=()),
+        Var("s2", "rad", "Sliding surface theta - theta_hat", 0.0, depends_on=()),
+        Var("s3", "rad", "Sliding surface theta - theta1_hat", 0.0, depends_on=()),
+        Var("s4", "m", "Sliding surface Y - Y_hat", 0.0, depends_on=()),
+        Var("u2_eq", "rad/s", "Filtered equivalent control of channel 2", 0.0,
+            depends_on=()),
+        Var("u3_eq", "rad/s", "Filtered equivalent control of channel 3", 0.0,
+            depends_on=()),
+        Var("vy_hat", "m/s", "Estimated lateral speed", 0.0, depends_on=()),
+    )
+
+    def setup(self) -> None:
+        p = self.params
+        self.switch = soft_sign if p["switching"] == "soft" else (lambda s, xi: sign(s))
+        self.hat: list[float] | None = None  # X_hat, Y_hat, theta_hat, theta1_hat
+        self.prev_theta = 0.0
+        self.u = [0.0, 0.0, 0.0, 0.0]
+        self.h: float | None = None
+        self.filters: dict[str, LowPass] = {}
+        self.outputs.update(iL_hat=p["iL0"], iR_hat=p["iR0"], phi_hat=p["phi0"])
+
+    def _filters_for(self, h: float) -> dict[str, LowPass]:
+        if self.h != h:
+            if self.h is not None:
+                raise ParameterError(
+                    f"observer: communication step changed from {self.h} s to {h} s; "
+                    "the filter is designed for one fixed step"
+                )
+            coeffs = tustin_lowpass(self.params["tau"], h)
+            self.filters = {name: LowPass(coeffs) for name in _OUT_CHANNELS}
+            self.h = h
+        return self.filters
+
+    def initialize(self, t0: float, inputs: dict[str, float]) -> None:
+        p = self.params
+        self.outputs.update(iL_hat=p["iL0"], iR_hat=p["iR0"], phi_hat=p["phi0"])
+
+    def step(self, t: float, h: float, inputs: dict[str, float]) -> None:
+        self.check_inputs(inputs)
+        p = self.params
+        X, Y, th, v = inputs["X"], inputs["Y"], inputs["theta"], inputs["v_x"]
+        filt = self._filters_for(h)
+        if self.hat is None:  # first sample: start on the measurement, no correction yet
+            self.hat = [X, Y, th, th]
+            self.prev_theta = th
+            return
+        b, r = p["b"], p["r"]
+        mc, ms = mean_cos_sin(self.prev_theta, th)
+        u1, u2, u3, u4 = self.u
+        hat = self.hat
+        # Eq. (28) (+ the Y channel) propagated over the step that just ended.
+        hat[0] += h * (v * mc + u1)
+        hat[1] += h * (v * ms + u4)
+        hat[2] += h * (2.0 * v / b + u2)
+        hat[3] += h * (-2.0 * v / b + u3)
+        s1, s4, s2, s3 = X - hat[0], Y - hat[1], th - hat[2], th - hat[3]
+        sw, kg2 = self.switch, p["kg2"]
+        xp, xa = p["xi_pos"], p["xi_ang"]
+        # Eq. (30) with Eq. (34); the linear gain is k_g2 on every channel.
+        u1 = p["kg1"] * sw(s1, xp) + kg2 * s1
+        u4 = p["kg1"] * sw(s4, xp) + kg2 * s4
+        u2 = p["kg3"] * sw(s2, xa) + kg2 * s2
+        u3 = p["kg4"] * sw(s3, xa) + kg2 * s3
+        self.u = [u1, u2, u3, u4]
+        self.prev_theta = th
+        # Eq. (35): the equivalent controls and the denominators, filtered alike.
+        u1f, u2f, u3f, u4f = filt["u1"](u1), filt["u2"](u2), filt["u3"](u3), filt["u4"](u4)
+        wLf, wRf, vf = filt["wL"](inputs["wL"]), filt["wR"](inputs["wR"]), filt["v"](v)
+        out = self.outputs
+        vmin = p["v_min"]
+        if abs(r * wLf) > vmin:  # Eq. (31), left: iL = 1 + u2_eq b / (2 r wL)
+            out["iL_hat"] = 1.0 + u2f * b / (2.0 * r * wLf)
+        if abs(r * wRf) > vmin:  # Eq. (31), right, sign corrected
+            out["iR_hat"] = 1.0 - u3f * b / (2.0 * r * wRf)
+        vy = (-u1f * ms + u4f * mc) / (mc * mc + ms * ms)
+        if abs(vf) > vmin:
+            out["phi_hat"] = math.atan(vy / vf)
+        out.update(s1=s1, s2=s2, s3=s3, s4=s4, u2_eq=u2f, u3_eq=u3f, vy_hat=vy)
+
+    def get_state(self) -> dict[str, Any]:
+        state = super().get_state()
+        state.update(
+            hat=None if self.hat is None else list(self.hat),
+            prev_theta=self.prev_theta,
+            u=list(self.u),
+            h=self.h,
+            filters={k: f.get_state() for k, f in self.filters.items()},
+        )
+        return state
+
+    def set_state(self, state: dict[str, Any]) -> None:
+        super().set_state(state)
+        self.hat = None if state["hat"] is None else [float(x) for x in state["hat"]]
+        self.prev_theta = float(state["prev_theta"])
+        self.u = [float(x) for x in state["u"]]
+        self.h = None
+        if state["h"] is not None:
+            self._filters_for(float(state["h"]))
+            for k, f in self.filters.items():
+                f.set_state(state["filters"][k])

@@ -1,0 +1,29 @@
+"""Shared fixtures: the default scenario run once per test session with the direct engine."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from components.metrics import compute_metrics
+from components.scenario import CASES
+from orchestrator.direct import simulate
+
+
+def run_direct_case(name: str, **kwargs) -> dict[str, np.ndarray]:
+    rows, cols = [], []
+    simulate(CASES[name], lambda t, v: rows.append([t, *v]), on_start=cols.extend, **kwargs)
+    data = np.array(rows)
+    series = {"time": data[:, 0]}
+    series.update({c: data[:, i + 1] for i, (c, _) in enumerate(cols)})
+    return series
+
+
+@pytest.fixture(scope="session")
+def direct_runs() -> dict[str, dict[str, np.ndarray]]:
+    return {name: run_direct_case(name) for name in CASES}
+
+
+@pytest.fixture(scope="session")
+def direct_metrics(direct_runs) -> dict[str, dict[str, float]]:
+    return {name: compute_metrics(s) for name, s in direct_runs.items()}
