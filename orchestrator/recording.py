@@ -18,13 +18,14 @@ from __future__ import annotations
 import csv
 import io
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 __all__ = [
+    "CallbackRecorder",
     "CsvRecorder",
     "MemoryRecorder",
     "Recorder",
@@ -177,6 +178,22 @@ class MemoryRecorder:
         with CsvRecorder(path, self.columns) as rec:
             for row in self._rows:
                 rec.record(row[0], row[1:])
+
+
+class CallbackRecorder:
+    """Adapt a ``record(t, values)`` callable (e.g. a runner's sink) to the recorder API."""
+
+    def __init__(self, columns: Sequence[tuple[str, str]],
+                 callback: Callable[[float, Sequence[float]], None]) -> None:
+        self.columns = _check_columns(columns)
+        self._callback = callback
+
+    def record(self, t: float, values: Sequence[float]) -> None:
+        """Pass the row on."""
+        self._callback(t, values)
+
+    def close(self) -> None:
+        """Nothing to release."""
 
 
 def read_csv(path: str | Path) -> tuple[list[str], list[str], np.ndarray]:

@@ -109,17 +109,22 @@ def run_case(engine: Engine, case: str, out_dir: Path) -> CaseOutcome:
 def run_cases(engine: Engine, cases: list[str], out_dir: Path, *,
               figures: bool = True) -> list[CaseOutcome]:
     """Run ``cases`` in turn, then write figures and the summary of those that finished."""
-    engine.prepare(cases)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    outcomes = []
-    for case in cases:
-        log.info("running case %s with the %s engine", case, engine.name)
-        outcome = run_case(engine, case, out_dir)
-        outcomes.append(outcome)
-        if outcome.ok:
-            m = outcome.metrics
-            log.info("case %s: %d rows, rms_pos_5_30 = %.3f mm", case, outcome.rows,
-                     1e3 * m.get("rms_pos_5_30", float("nan")))
+    try:
+        engine.prepare(cases)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        outcomes = []
+        for case in cases:
+            log.info("running case %s with the %s engine", case, engine.name)
+            outcome = run_case(engine, case, out_dir)
+            outcomes.append(outcome)
+            if outcome.ok:
+                m = outcome.metrics
+                log.info("case %s: %d rows, rms_pos_5_30 = %.3f mm", case, outcome.rows,
+                         1e3 * m.get("rms_pos_5_30", float("nan")))
+    finally:
+        close = getattr(engine, "close", None)
+        if close is not None:
+            close()
     finished = {o.case: o.series for o in outcomes if o.ok and o.metrics}
     made = paper_figures(finished, out_dir / "figures") if figures and finished else []
     notes = [f"case {o.case} FAILED after {o.rows} rows (partial results in {o.case}/"

@@ -1,0 +1,283 @@
+/* The tracked-robot plant: components/plant.py and components/slip.py, operation for
+ * operation.
+ *
+ * Every expression below keeps the Python evaluation order (left to right, the same
+ * parenthesisation, the same constants), so that with the same inputs the FMU gives the
+ * same doubles as the Python block: both call the same libm for sin, cos, tan, tanh,
+ * log and sqrt.  Floating-point contraction (fused multiply-add) would change results,
+ * so it is switched off here for every compiler that honours a pragma for it, and the
+ * build passes -ffp-contract=off as well.
+ */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
+
+#include <math.h>
+#include <string.h>
+
+#include "tc_model.h"
+
+/* Python's math.pi and math.radians (CPython: x * (pi / 180.0)). */
+#define TC_PI 3.14159265358979323846264338327950288
+static const double TC_DEG_TO_RAD = TC_PI / 180.0;
+
+/* The substep count is h/dt: refuse a step that would run for hours. */
+#define TC_MAX_SUBSTEPS 1.0e8
+
+typedef struct {
+    double iL, iR, phi;
+} tc_slip;
+
+static double radians(double x)
+{
+    return x * TC_DEG_TO_RAD;
+}
+
+/* plant.clip */
+static double clip(double value, double limit)
+{
+    return value < -limit ? -limit : (value > limit ? limit : value);
+}
+
+/* Python's max(value, low) then min(value, high): the first argument wins ties. */
+static double clamp(double value, double low, double high)
+{
+    if (low > value) {
+        value = low;
+    }
+    if (high < value) {
+        value = high;
+    }
+    return value;
+}
+
+/* slip.turn_window with its defaults t_on = 10, t_off = 20, width = 0.6 */
+static double turn_window(double t)
+{
+    return 0.5 * (tanh((t - 10.0) / 0.6) - tanh((t - 20.0) / 0.6));
+}
+
+/* slip.RandomSlip._channel */
+static double random_channel(const tc_channel *c, double scale, double t)
+{
+    double value = c->mean + c->bump * turn_window(t);
+    int m;
+    for (m = 0; m < TC_RANDOM_MODES; m++) {
+        value += c->amp[m] * sin(c->w[m] * t + c->phase[m]);
+    }
+    return scale * value;
+}
+
+/* The profile of slip.make_profile at time t. */
+static tc_slip slip_at(const tc_data *d, double t)
+{
+    tc_slip s;
+    const double scale = d->real[TC_VR_slip_scale];
+    switch (d->model.profile) {
+    case TC_SLIP_CONSTANT:
+        s.iL = d->real[TC_VR_iL_const];
+        s.iR = d->real[TC_VR_iR_const];
+        s.phi = d->real[TC_VR_phi_const];
+        break;
+    case TC_SLIP_PAPER: {
+        const double turn = turn_window(t);
+        s.iL = scale * (0.08 + 0.02 * sin(2.0 * TC_PI * t / 6.0) + 0.10 * turn);
+        s.iR = scale * (0.06 + 0.02 * sin(2.0 * TC_PI * t / 8.0 + 1.0) + 0.04 * turn);
+        s.phi = scale * radians(2.0 + 0.8 * sin(2.0 * TC_PI * t / 10.0) + 3.0 * turn);
+        break;
+    }
+    case TC_SLIP_RANDOM: {
+        const tc_channel *c = d->model.channel;
+        s.iL = clamp(random_channel(&c[0], scale, t), 0.0, TC_SLIP_MAX);
+        s.iR = clamp(random_channel(&c[1], scale, t), 0.0, TC_SLIP_MAX);
+        s.phi = clamp(radians(random_channel(&c[2], scale, t)), -TC_PHI_MAX, TC_PHI_MAX);
+        break;
+    }
+    default: /* TC_SLIP_NONE */
+        s.iL = 0.0;
+        s.iR = 0.0;
+        s.phi = 0.0;
+        break;
+    }
+    return s;
+}
+
+/* slip.RandomSlip.__init__: the draws in Python's order. */
+static void random_profile_setup(tc_plant *m, uint64_t seed)
+{
+    static const double limits[TC_RANDOM_CHANNELS][3] = {
+        {0.15, 0.03, 0.12}, {0.15, 0.03, 0.12}, {4.0, 1.0, 4.0}};
+    tc_pyrandom rng;
+    int i, k;
+    tc_pyrandom_seed(&rng, seed);
+    for (i = 0; i < TC_RANDOM_CHANNELS; i++) {
+        tc_channel *c = &m->channel[i];
+        c->mean = tc_pyrandom_uniform(&rng, 0.0, limits[i][0]);
+        for (k = 0; k < TC_RANDOM_MODES; k++) {
+            c->amp[k] = tc_pyrandom_uniform(&rng, 0.0, limits[i][1]);
+            c->w[k] = 2.0 * TC_PI / tc_pyrandom_uniform(&rng, 4.0, 20.0);
+            c->phase[k] = tc_pyrandom_uniform(&rng, 0.0, 2.0 * TC_PI);
+        }
+        c->bump = tc_pyrandom_uniform(&rng, 0.0, limits[i][2]);
+    }
+}
+
+/* Plant.track_speeds */
+static tc_slip track_speeds(const tc_data *d, double t, double wL, double wR, double *vL,
+                            double *vR)
+{
+    const double vmax = d->real[TC_VR_v_track_max], r = d->real[TC_VR_r];
+    const tc_slip s = slip_at(d, t);
+    *vL = clip(r * wL, vmax) * (1.0 - s.iL);
+    *vR = clip(r * wR, vmax) * (1.0 - s.iR);
+    return s;
+}
+
+/* Plant.derivatives: (X', Y', theta', v_x) */
+static void derivatives(const tc_data *d, double t, double theta, double wL, double wR,
+                        double k[4])
+{
+    double vL, vR, v_x, v_y, c, sn;
+    const tc_slip s = track_speeds(d, t, wL, wR, &vL, &vR);
+    v_x = 0.5 * (vL + vR);
+    v_y = v_x * tan(s.phi);
+    c = cos(theta);
+    sn = sin(theta);
+    k[0] = v_x * c - v_y * sn;
+    k[1] = v_x * sn + v_y * c;
+    k[2] = (vR - vL) / d->real[TC_VR_b];
+    k[3] = v_x;
+}
+
+/* Plant._publish: outputs at t, then the noise draws in Python's order. */
+static void publish(tc_data *d, double t, double v_x, double wL, double wR)
+{
+    double *out = d->real;
+    tc_plant *m = &d->model;
+    const double noise_pos = out[TC_VR_noise_pos];
+    const double noise_theta = out[TC_VR_noise_theta];
+    const double noise_v = out[TC_VR_noise_v];
+    double vL, vR;
+    const tc_slip s = track_speeds(d, t, wL, wR, &vL, &vR);
+    out[TC_VR_X] = m->X;
+    out[TC_VR_Y] = m->Y;
+    out[TC_VR_theta] = m->theta;
+    out[TC_VR_v_x] = v_x;
+    out[TC_VR_iL] = s.iL;
+    out[TC_VR_iR] = s.iR;
+    out[TC_VR_phi] = s.phi;
+    out[TC_VR_vL] = vL;
+    out[TC_VR_vR] = vR;
+    out[TC_VR_X_m] = m->X + (noise_pos != 0.0 ? tc_pyrandom_gauss(&m->noise, 0.0, noise_pos) : 0.0);
+    out[TC_VR_Y_m] = m->Y + (noise_pos != 0.0 ? tc_pyrandom_gauss(&m->noise, 0.0, noise_pos) : 0.0);
+    out[TC_VR_theta_m] = m->theta
+        + (noise_theta != 0.0 ? tc_pyrandom_gauss(&m->noise, 0.0, noise_theta) : 0.0);
+    out[TC_VR_v_x_m] = v_x + (noise_v != 0.0 ? tc_pyrandom_gauss(&m->noise, 0.0, noise_v) : 0.0);
+}
+
+/* -- hooks --------------------------------------------------------------------------- */
+int tc_model_check_consistency(const tc_data *d, void *ctx)
+{
+    /* Plant.check_consistency */
+    if (d->real[TC_VR_iL_const] > TC_SLIP_MAX || d->real[TC_VR_iR_const] > TC_SLIP_MAX) {
+        tc_log_error(ctx, TC_BLOCK_NAME ".iL_const/iR_const must be at most " TC_SLIP_MAX_TEXT
+                     " (a track that slips completely cannot move the robot); got "
+                     "iL_const = %s, iR_const = %s",
+                     tc_repr(d->real[TC_VR_iL_const], (char[32]){0}, 32),
+                     tc_repr(d->real[TC_VR_iR_const], (char[32]){0}, 32));
+        return 1;
+    }
+    return 0;
+}
+
+static int32_t profile_index(const char *name)
+{
+    static const char *const names[] = {"none", "constant", "paper", "random"};
+    int32_t i;
+    for (i = 0; i < 4; i++) {
+        if (strcmp(name, names[i]) == 0) {
+            return i;
+        }
+    }
+    return -1;
+}
+
+int tc_model_initialize(tc_data *d, double t0, void *ctx)
+{
+    tc_plant *m = &d->model;
+    double k[4], wL, wR;
+    const int32_t profile = profile_index(d->string[tc_vars[TC_VR_slip_profile].slot]);
+    if (profile < 0) {
+        tc_log_error(ctx, TC_BLOCK_NAME ".slip_profile: '%s' is declared but not implemented "
+                     "by this FMU", d->string[tc_vars[TC_VR_slip_profile].slot]);
+        return 1;
+    }
+    /* Plant.setup */
+    memset(m, 0, sizeof *m);
+    m->profile = profile;
+    if (profile == TC_SLIP_RANDOM) {
+        random_profile_setup(m, (uint64_t)d->integer[TC_VR_slip_seed]);
+    }
+    m->X = d->real[TC_VR_X0];
+    m->Y = d->real[TC_VR_Y0];
+    m->theta = d->real[TC_VR_theta0];
+    tc_pyrandom_seed(&m->noise, (uint64_t)d->integer[TC_VR_noise_seed]);
+    /* Plant.initialize */
+    wL = d->real[TC_VR_wL];
+    wR = d->real[TC_VR_wR];
+    m->wheels[0] = wL;
+    m->wheels[1] = wR;
+    derivatives(d, t0, m->theta, wL, wR, k);
+    publish(d, t0, k[3], wL, wR);
+    return 0;
+}
+
+int tc_model_step(tc_data *d, double t, double h, void *ctx)
+{
+    tc_plant *m = &d->model;
+    const double wL = d->real[TC_VR_wL], wR = d->real[TC_VR_wR];
+    const double ratio = h / d->real[TC_VR_dt] - 1e-9;
+    double n, dt, X, Y, th, dist;
+    long i, count;
+    if (!(ratio <= TC_MAX_SUBSTEPS)) {
+        char hb[32], db[32];
+        tc_log_error(ctx, "communication step %s s needs more than %.0f RK4 substeps of "
+                     TC_BLOCK_NAME ".dt = %s s; use a shorter step or a larger dt",
+                     tc_repr(h, hb, sizeof hb), TC_MAX_SUBSTEPS,
+                     tc_repr(d->real[TC_VR_dt], db, sizeof db));
+        return 1;
+    }
+    /* Plant.step */
+    m->wheels[0] = wL;
+    m->wheels[1] = wR;
+    /* Plant.integrate: n = max(1, ceil(h/dt - 1e-9)), dt = h/n */
+    n = ceil(ratio);
+    if (n < 1.0) {
+        n = 1.0;
+    }
+    count = (long)n;
+    dt = h / n;
+    X = m->X;
+    Y = m->Y;
+    th = m->theta;
+    dist = 0.0;
+    for (i = 0; i < count; i++) {
+        double k1[4], k2[4], k3[4], k4[4];
+        const double ti = t + (double)i * dt;
+        derivatives(d, ti, th, wL, wR, k1);
+        derivatives(d, ti + 0.5 * dt, th + 0.5 * dt * k1[2], wL, wR, k2);
+        derivatives(d, ti + 0.5 * dt, th + 0.5 * dt * k2[2], wL, wR, k3);
+        derivatives(d, ti + dt, th + dt * k3[2], wL, wR, k4);
+        X += dt / 6.0 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0]);
+        Y += dt / 6.0 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1]);
+        th += dt / 6.0 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2]);
+        dist += dt / 6.0 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3]);
+    }
+    m->X = X;
+    m->Y = Y;
+    m->theta = th;
+    publish(d, t + h, dist / h, wL, wR);
+    return 0;
+}

@@ -1,0 +1,425 @@
+"""Build one FMI 2.0 Co-Simulation FMU from a thin pythonfmu slave script.
+
+See :func:`build_block_fmu`.  The slave scripts use :class:`fmus._slave.BlockSlave`.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import logging
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+import zipfile
+from collections.abc import Mapping
+from pathlib import Path
+from xml.etree import ElementTree as ET
+
+from .errors import TrackcosimError
+
+__all__ = ["BUNDLE_FORMAT", "BuildError", "build_block_fmu", "bundle_digest"]
+
+log = logging.getLogger(__name__)
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SLAVE_BASE = REPO_ROOT / "fmus" / "_slave.py"
+DEFAULT_BUNDLE: Mapping[str, Path] = {"components": REPO_ROOT / "components"}
+
+#: Part of every content hash: bump it when the staging (import rewriting) changes, so
+#: that FMUs staged differently from the same sources never share a module name.
+BUNDLE_FORMAT = "trackcosim-bundle-1"
+
+_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_FROM = re.compile(rb"(from[ \t]+)([\w.]+)")
+_ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+_SKIP_DIRS = {"__pycache__"}
+_SKIP_SUFFIXES = {".pyc", ".pyo"}
+_INIT_TEXT = b'"""Bundled by trackcosim: renamed copy of project sources for this FMU."""\n'
+
+
+class BuildError(TrackcosimError, RuntimeError):
+    """An FMU could not be built, or the built FMU is not conformant."""
+
+
+# -- bundle collection and hashing --------------------------------------------------------------
+def _package_files(name: str, source: Path) -> list[tuple[str, bytes]]:
+    """Files of one bundled package as ``(relative posix path, bytes)``, sorted."""
+    if not _IDENTIFIER.match(name):
+        raise BuildError(f"bundle package name {name!r} is not a Python identifier")
+    if not source.is_dir():
+        raise BuildError(f"bundle package {name!r}: {source} is not a directory")
+    files = []
+    for path in sorted(source.rglob("*")):
+        rel = path.relative_to(source)
+        if (path.is_dir() or any(p in _SKIP_DIRS or p.startswith(".") for p in rel.parts)
+                or path.suffix in _SKIP_SUFFIXES):
+            continue
+        files.append((rel.as_posix(), path.read_bytes()))
+    if not any(rel.endswith(".py") for rel, _ in files):
+        raise BuildError(f"bundle package {name!r}: no Python files in {source}")
+    return files
+
+
+def _collect(bundle: Mapping[str, Path]) -> dict[str, list[tuple[str, bytes]]]:
+    return {name: _package_files(name, Path(bundle[name])) for name in sorted(bundle)}
+
+
+def _digest(parts: list[bytes]) -> str:
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(len(part).to_bytes(8, "little"))
+        h.update(part)
+    return h.hexdigest()
+
+
+def bundle_digest(bundle: Mapping[str, Path] | None = None,
+                  slave_base: Path = SLAVE_BASE) -> str:
+    """SHA-256 (hex) of everything bundled: the package tag is ``tc_`` + its first 12 digits.
+
+    Covers :data:`BUNDLE_FORMAT`, the pythonfmu version, the slave base and every file of
+    every bundled package (name, relative path and bytes).
+    """
+    return _bundle_digest(_collect({**DEFAULT_BUNDLE, **(bundle or {})}), Path(slave_base))
+
+
+def _bundle_digest(files: Mapping[str, list[tuple[str, bytes]]], slave_base: Path) -> str:
+    from pythonfmu import __version__ as pythonfmu_version
+
+    parts = [BUNDLE_FORMAT.encode(), pythonfmu_version.encode(), slave_base.read_bytes()]
+    for name in sorted(files):
+        parts.append(name.encode())
+        for rel, data in files[name]:
+            parts += [rel.encode(), data]
+    return _digest(parts)
+
+
+# -- import rewriting -----------------------------------------------------------------------------
+def _mapped(module: str, mapping: Mapping[str, str]) -> str | None:
+    for old in sorted(mapping, key=len, reverse=True):
+        if module == old or module.startswith(old + "."):
+            return mapping[old] + module[len(old):]
+    return None
+
+
+def _check_not_local(module: str, where: str, line: int, forbidden: frozenset[str]) -> None:
+    if module.split(".")[0] in forbidden:
+        raise BuildError(f"{where}:{line}: imports {module!r}, a package of this repository "
+                         "that is not bundled into the FMU; bundle it (bundle={...}) or "
+                         "move the code into a bundled package")
+
+
+def _rewrite_imports(source: bytes, mapping: Mapping[str, str], where: str, *,
+                     allow_relative: bool = True,
+                     forbidden: frozenset[str] = frozenset()) -> bytes:
+    """Rewrite absolute imports of the mapped modules (``components.x`` -> ``tc_h.components.x``).
+
+    Works on the syntax tree (so imports inside functions count too) and replaces only
+    the module names (``from`` imports; line numbers are kept) or the text of the import
+    statements (``import ... as``).  Dynamic imports (``importlib``) are not seen.  An
+    import of a module whose top-level name is in ``forbidden`` (packages of this
+    repository that are not bundled) is an error.
+    """
+    tree = ast.parse(source, filename=where)
+    lines = source.splitlines(keepends=True)
+    offsets = [0]
+    for line in lines:
+        offsets.append(offsets[-1] + len(line))
+    edits: list[tuple[int, int, str]] = []
+    for node in ast.walk(tree):
+        new: ast.stmt | None = None
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                if not allow_relative:
+                    raise BuildError(f"{where}:{node.lineno}: relative import in a slave "
+                                     "script; use absolute imports (from fmus._slave import "
+                                     "BlockSlave, from components.x import Y)")
+                continue
+            target = _mapped(node.module or "", mapping)
+            for alias in node.names:
+                full = f"{node.module}.{alias.name}"
+                if target is None and _mapped(full, mapping) is not None:
+                    raise BuildError(f"{where}:{node.lineno}: 'from {node.module} import "
+                                     f"{alias.name}' cannot be rewritten; import from "
+                                     f"{full} instead")
+                if target is None:
+                    _check_not_local(full, where, node.lineno, forbidden)
+            if target is not None:
+                new = ast.ImportFrom(module=target, names=node.names, level=0)
+                start = offsets[node.lineno - 1] + node.col_offset
+                head = _FROM.match(source, start)
+                if head and head.group(2).decode() == node.module:
+                    # Only the module name changes: the statement keeps its line layout.
+                    edits.append((head.start(2), head.end(2), target))
+                    continue
+        elif isinstance(node, ast.Import):
+            names = []
+            for alias in node.names:
+                target = _mapped(alias.name, mapping)
+                if target is None:
+                    _check_not_local(alias.name, where, node.lineno, forbidden)
+                if target is not None and alias.asname is None:
+                    raise BuildError(f"{where}:{node.lineno}: 'import {alias.name}' binds a "
+                                     "name that does not exist once bundled; use 'from ... "
+                                     "import ...' or 'import ... as ...'")
+                names.append(ast.alias(name=target or alias.name, asname=alias.asname))
+            if any(a.name != b.name for a, b in zip(names, node.names, strict=True)):
+                new = ast.Import(names=names)
+        if new is not None:
+            start = offsets[node.lineno - 1] + node.col_offset
+            end = offsets[node.end_lineno - 1] + node.end_col_offset
+            edits.append((start, end, ast.unparse(new)))
+    out = source
+    for start, end, text in sorted(edits, reverse=True):
+        out = out[:start] + text.encode() + out[end:]
+    return out
+
+
+# -- staging -----------------------------------------------------------------------------------
+def _stage(stage: Path, script: Path, files: dict[str, list[tuple[str, bytes]]],
+           slave_base: Path, digest: str) -> tuple[str, str]:
+    """Write the renamed sources into ``stage``; return (package tag, slave module name)."""
+    tag = f"tc_{digest[:12]}"
+    mapping = {name: f"{tag}.{name}" for name in files}
+    mapping["fmus._slave"] = f"{tag}.slave_base"
+    local = {p.name for p in REPO_ROOT.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    forbidden = frozenset(local | {"fmus", "orchestrator", "tests"}) - set(files)
+
+    def rewrite(data: bytes, where: str, **kw: bool) -> bytes:
+        return _rewrite_imports(data, mapping, where, forbidden=forbidden, **kw)
+
+    script_source = script.read_bytes()
+    stem = re.sub(r"\W", "_", script.stem).strip("_").lower() or "slave"
+    module = f"trackcosim_{stem}_{_digest([digest.encode(), script_source])[:12]}"
+    package = stage / tag
+    package.mkdir()
+    (package / "__init__.py").write_bytes(_INIT_TEXT)
+    (package / "slave_base.py").write_bytes(rewrite(slave_base.read_bytes(), str(slave_base)))
+    for name, entries in files.items():
+        root = package / name
+        for rel, data in entries:
+            target = root / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            if rel.endswith(".py"):
+                data = rewrite(data, f"{name}/{rel}")
+            target.write_bytes(data)
+        # Regular packages (not namespace packages): imports stay inside this folder.
+        for folder in [root, *(p for p in root.rglob("*") if p.is_dir())]:
+            if any(f.suffix == ".py" for f in folder.iterdir()):
+                init = folder / "__init__.py"
+                if not init.exists():
+                    init.write_bytes(_INIT_TEXT)
+    (stage / f"{module}.py").write_bytes(rewrite(script_source, str(script),
+                                                 allow_relative=False))
+    return tag, module
+
+
+# -- post-processing ----------------------------------------------------------------------------
+def _postprocess(built: Path, *, module: str, tag: str, digest: str, model_name: str | None,
+                 variable_step: bool | None) -> tuple[str, dict[str, bytes]]:
+    """Return (model identifier, archive entries) of the conformant, deterministic FMU."""
+    with zipfile.ZipFile(built) as archive:
+        entries = {info.filename: archive.read(info) for info in archive.infolist()
+                   if not info.is_dir()}
+    if entries.get("resources/slavemodule.txt", b"").decode().strip() != module:
+        raise BuildError(f"pythonfmu wrote an unexpected resources/slavemodule.txt in {built}")
+    root = ET.fromstring(entries["modelDescription.xml"])
+    for element in root.iter():  # drop minidom's indentation; re-indented below
+        element.text = element.text.strip() if element.text else None
+        element.tail = None
+
+    cs = root.find("CoSimulation")
+    old_id = cs.get("modelIdentifier")
+    new_id = model_name or old_id
+    if not _IDENTIFIER.match(new_id):
+        raise BuildError(f"model name {new_id!r} is not a valid modelIdentifier "
+                         "(letters, digits, underscore; not starting with a digit)")
+    tool = root.find("VendorAnnotations/Tool[@name='trackcosim']/Block")
+    if variable_step is None:
+        variable_step = tool is None or tool.get("variableStep") == "true"
+    cs.attrib.update({
+        "modelIdentifier": new_id,
+        "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": str(bool(variable_step)).lower(),
+        "canBeInstantiatedOnlyOncePerProcess": "false",
+        "canGetAndSetFMUstate": "true",
+        "canSerializeFMUstate": "true",
+    })
+    root.set("modelName", new_id)
+    root.attrib.pop("generationDateAndTime", None)
+    if tool is not None:
+        tool.attrib.update({"bundle": tag, "bundleDigest": digest, "slaveModule": module})
+
+    if new_id != old_id:
+        for name in [n for n in entries if n.startswith("binaries/")]:
+            folder, _, file = name.rpartition("/")
+            stem, dot, suffix = file.partition(".")
+            if stem == old_id:
+                entries[f"{folder}/{new_id}{dot}{suffix}"] = entries.pop(name)
+
+    def xml_bytes() -> bytes:
+        ET.indent(root, space="  ")
+        return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
+
+    root.set("guid", "")
+    entries["modelDescription.xml"] = xml_bytes()
+    content = _digest([p for name in sorted(entries) for p in (name.encode(), entries[name])])
+    guid = uuid.uuid5(uuid.NAMESPACE_URL, f"urn:trackcosim:fmu:{content}")
+    root.set("guid", f"{{{guid}}}")
+    entries["modelDescription.xml"] = xml_bytes()
+    return new_id, entries
+
+
+def _write_zip(path: Path, entries: Mapping[str, bytes]) -> None:
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=9) as out:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, date_time=_ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.create_system = 3  # Unix, so that the permission bits below are kept
+            info.external_attr = (0o100755 if name.startswith("binaries/") else 0o100644) << 16
+            out.writestr(info, entries[name])
+
+
+# -- the builder --------------------------------------------------------------------------------
+def build_block_fmu(
+    slave_script: Path,
+    out_dir: Path,
+    *,
+    bundle: Mapping[str, Path] | None = None,
+    model_name: str | None = None,
+    variable_step: bool | None = None,
+    slave_base: Path = SLAVE_BASE,
+    validate: bool = True,
+) -> Path:
+    """Build ``<out_dir>/<model_name>.fmu`` from a :class:`~fmus._slave.BlockSlave` script.
+
+    Parameters
+    ----------
+    slave_script : Path
+        The thin slave script (absolute imports only: ``from fmus._slave import
+        BlockSlave``, ``from components.plant import Plant``).
+    out_dir : Path
+        Created if needed.  An existing FMU of the same name is replaced atomically.
+    bundle : mapping of str to Path, optional
+        Extra top-level packages to bundle (name -> source folder); ``components`` (this
+        repository's) is always bundled unless overridden here.
+    model_name : str, optional
+        ``modelName`` and ``modelIdentifier`` (and so the binary and file names); default:
+        the slave class name (pythonfmu's choice).  Need not be unique per process.
+    variable_step : bool, optional
+        ``canHandleVariableCommunicationStepSize``; default: the slave's ``variable_step``
+        (itself defaulting to ``block_class.CONTINUOUS``: discrete blocks are fixed-rate).
+    slave_base : Path
+        The slave base to bundle (default ``fmus/_slave.py``).
+    validate : bool
+        Run ``fmpy.validation.validate_fmu`` and raise :class:`BuildError` on any problem.
+
+    Returns
+    -------
+    Path
+        The FMU file.
+
+    Notes
+    -----
+    Module isolation.  All pythonfmu FMUs of one process share ``sys.modules``, and the
+    wrapper imports the slave by the module name in ``resources/slavemodule.txt``; a
+    second FMU with the same module name silently runs the first one's code.  So:
+
+    1. The bundled packages and the slave base are copied into the resources as
+       ``tc_<h>/<package>/...`` and ``tc_<h>/slave_base.py``, where ``<h>`` is the first
+       12 hex digits of :func:`bundle_digest` (sources, pythonfmu version, staging
+       format).  Identical sources share one package, which is harmless; different sources
+       never do.  Every absolute import of a bundled package (in the slave script, the
+       base and the bundled files themselves) is rewritten to the ``tc_<h>`` name, and
+       folders without ``__init__.py`` get one (a regular package cannot merge with a
+       same-named folder of another FMU).
+    2. The slave script becomes ``trackcosim_<stem>_<s>.py`` with ``<s>`` hashed from the
+       bundle digest and the script, so it is unique per content as well.
+
+    pythonfmu itself (bundled by pythonfmu as ``resources/pythonfmu``) is shared by every
+    pythonfmu FMU of the process; the slave base refuses to import under another
+    pythonfmu version than the one it was written for.
+
+    Build.  ``python -m pythonfmu build --no-external-tool --handle-state
+    --serialize-state`` runs in a subprocess on the staged copy, so the caller's
+    ``sys.path`` and ``sys.modules`` are untouched (pythonfmu's builder imports the
+    script in-process and leaves its folder on ``sys.path``).
+
+    The slave's ``BlockSlave.to_xml`` (run by pythonfmu while building) already writes
+    what needs the block's declarations: ``UnitDefinitions`` for every unit used (fmpy
+    reports undefined units), units/min/max/descriptions, exact (round-trip) Real start
+    values, ``ModelStructure/Outputs`` with the real ``dependencies`` from
+    ``Var.depends_on`` (otherwise importers assume every output depends on every input
+    and see false algebraic loops), ``ModelStructure/InitialUnknowns`` listing every
+    output (initial="calculated"; fmpy requires exactly these) with dependencies on its
+    direct inputs and all parameters, and a ``VendorAnnotations`` record of the block.
+
+    Post-processing of the built archive, each step and why:
+
+    - ``CoSimulation`` flags set explicitly: ``needsExecutionTool="false"`` (some
+      importers reject an FMU needing a tool), ``canGetAndSetFMUstate`` and
+      ``canSerializeFMUstate="true"`` (the slave saves the whole block state),
+      ``canHandleVariableCommunicationStepSize`` from ``variable_step``,
+      ``canBeInstantiatedOnlyOncePerProcess="false"`` (instances are independent).
+    - ``modelName``/``modelIdentifier`` set to ``model_name`` and the binaries renamed
+      to match (FMI requires ``binaries/<platform>/<modelIdentifier>.<ext>``).
+    - ``generationDateAndTime`` removed (optional in FMI; it made every build differ).
+    - The record in ``VendorAnnotations`` gets the bundle tag, digest and slave module,
+      to trace an FMU back to its sources.
+    - ``guid`` replaced by a UUID-5 of the archive content (with an empty guid):
+      pythonfmu writes a time-based UUID, which differs per build; FMI wants the GUID to
+      change exactly when the FMU changes.
+    - The XML is re-serialised with fixed indentation, and the archive is rewritten with
+      sorted entries, a fixed timestamp (1980-01-01) and fixed permissions, so that
+      identical sources give a byte-identical FMU.
+    - ``fmpy.validation.validate_fmu`` must report no problem (XML schema, variable
+      names, causality/variability/initial combinations, start values, units, model
+      structure); otherwise :class:`BuildError` lists them and no FMU is written.
+    """
+    slave_script, out_dir, slave_base = Path(slave_script), Path(out_dir), Path(slave_base)
+    if slave_script.suffix != ".py" or not slave_script.is_file():
+        raise BuildError(f"slave script {slave_script} is not an existing .py file")
+    started = time.perf_counter()
+    effective = {**DEFAULT_BUNDLE, **(bundle or {})}
+    files = _collect(effective)
+    digest = _bundle_digest(files, slave_base)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="trackcosim_build_") as temp:
+        stage, built_dir = Path(temp, "stage"), Path(temp, "built")
+        stage.mkdir()
+        tag, module = _stage(stage, slave_script, files, slave_base, digest)
+        command = [sys.executable, "-m", "pythonfmu", "build", "-f", str(stage / f"{module}.py"),
+                   "-d", str(built_dir), "--no-external-tool", "--handle-state",
+                   "--serialize-state", str(stage / tag)]
+        # No PYTHONPATH: the staged code must import from the stage (and site-packages) only.
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        result = subprocess.run(command, cwd=stage, env=env, capture_output=True, text=True,
+                                check=False)
+        built = sorted(built_dir.glob("*.fmu")) if built_dir.is_dir() else []
+        if result.returncode != 0 or len(built) != 1:
+            raise BuildError(f"pythonfmu could not build {slave_script} (exit code "
+                             f"{result.returncode}):\n{result.stderr.strip() or result.stdout}")
+        model_id, entries = _postprocess(built[0], module=module, tag=tag, digest=digest,
+                                         model_name=model_name, variable_step=variable_step)
+        candidate = Path(temp, f"{model_id}.fmu")
+        _write_zip(candidate, entries)
+        if validate:
+            from fmpy.validation import validate_fmu
+
+            problems = validate_fmu(str(candidate))
+            if problems:
+                raise BuildError(f"{slave_script}: the built FMU is not conformant:\n  - "
+                                 + "\n  - ".join(problems))
+        target = out_dir / f"{model_id}.fmu"
+        with tempfile.NamedTemporaryFile(dir=out_dir, prefix=f".{model_id}.", suffix=".partial",
+                                         delete=False) as partial:
+            partial.write(candidate.read_bytes())
+        Path(partial.name).replace(target)  # atomic: parallel builds never see half a file
+    log.info("built %s (%s, slave module %s) in %.2f s", target, tag, module,
+             time.perf_counter() - started)
+    return target

@@ -1,0 +1,188 @@
+"""The FMI engine: cases from an SSP file, co-simulated by the fmpy master.
+
+Each case is an SSP variant.  Before the first step of any case, every variant is read,
+the command-line changes are applied (``--replace``, ``--set``, step, stop, order), the
+FMUs' model descriptions are read and the whole system is checked, so bad input stops
+the run before anything is computed.  Each FMU is extracted once (safely) and its
+extracted folder is shared by all instances and cases.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import shutil
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from .errors import SystemStructureError
+from .fmu import FMUSlave, ModelInfo, read_model
+from .master import GaussSeidel, Jacobi, Master, recorded_columns, step_count
+from .recording import CallbackRecorder
+from .ssp import list_variants, read_ssp, safe_extract
+from .system import Component, SystemStructure, validate
+
+log = logging.getLogger(__name__)
+
+
+def _resolve_cases(requested: str, variants: list[str], ssp: Path) -> list[str]:
+    if requested == "all":
+        return list(variants)
+    names = [n.strip() for n in requested.split(",") if n.strip()]
+    unknown = [n for n in names if n not in variants]
+    if unknown or not names:
+        raise SystemStructureError(
+            f"unknown case {', '.join(unknown) or requested!r}; this system has the cases "
+            f"(SSP variants) {', '.join(variants)}, or use 'all'", source=str(ssp))
+    return names
+
+
+@dataclass
+class FmiEngine:
+    """Runs SSP variants with :class:`orchestrator.master.Master` (an ``Engine``)."""
+
+    ssp: Path
+    replace: dict[str, Path] = field(default_factory=dict)
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+    stop_time: float | None = None
+    step_size: float | None = None
+    scheme: str = "gauss-seidel"
+    order: list[str] | None = None
+    signals: list[str] | None = None
+    name: str = "fmi"
+    work_dir: Path | None = None
+    systems: dict[str, SystemStructure] = field(default_factory=dict)
+    models: dict[str, dict[str, ModelInfo]] = field(default_factory=dict)
+    _unzipped: dict[Path, Path] = field(default_factory=dict)
+    _model_cache: dict[Path, ModelInfo] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self._own_dir = self.work_dir is None
+        self.work_dir = Path(self.work_dir or tempfile.mkdtemp(prefix="trackcosim-fmi-"))
+
+    # -- loading ------------------------------------------------------------------------
+    def variants(self) -> list[str]:
+        return list_variants(self.ssp)
+
+    def load(self, case: str) -> SystemStructure:
+        """Read one variant and apply the command-line changes."""
+        system = read_ssp(self.ssp, variant=case, extract_dir=self.work_dir / "ssp" / case)
+        problems = []
+        for name in [*self.replace, *self.overrides]:
+            if name not in system.components:
+                problems.append(f"no component '{name}' in case '{case}'; components: "
+                                + ", ".join(system.components))
+        if problems:
+            raise SystemStructureError(sorted(set(problems)), source=str(self.ssp))
+        components = {}
+        for name, comp in system.components.items():
+            source = Path(self.replace.get(name, comp.source))
+            params = {**comp.parameters, **self.overrides.get(name, {})}
+            components[name] = Component(name, str(source), params)
+        system = replace(
+            system, components=components,
+            stop_time=system.stop_time if self.stop_time is None else self.stop_time,
+            step_size=system.step_size if self.step_size is None else self.step_size,
+            order=self.order if self.order is not None else system.order,
+        )
+        return system
+
+    def _model(self, source: Path) -> ModelInfo:
+        key = source.resolve()
+        if key not in self._model_cache:
+            self._model_cache[key] = read_model(key)
+        return self._model_cache[key]
+
+    def _unzip(self, source: Path) -> Path:
+        key = source.resolve()
+        if key not in self._unzipped:
+            dest = self.work_dir / "fmus" / f"{len(self._unzipped)}_{key.stem}"
+            self._unzipped[key] = safe_extract(key, dest)
+        return self._unzipped[key]
+
+    def coupling(self):
+        return Jacobi() if self.scheme == "jacobi" else GaussSeidel()
+
+    def prepare(self, cases: list[str]) -> None:
+        """Load and check every case; raise before any case runs if one is bad."""
+        for case in cases:
+            system = self.load(case)
+            models = {n: self._model(Path(c.source)) for n, c in system.components.items()}
+            validate(system, models)
+            self.coupling().resolve_order(system)
+            recorded_columns(system, models, self.signals)
+            step_count(system.start_time, system.stop_time, system.step_size)
+            _check_parameter_values(system, models)
+            self.systems[case], self.models[case] = system, models
+
+    # -- running ------------------------------------------------------------------------
+    def run(self, case: str, record, on_start) -> dict[str, Any]:
+        if case not in self.systems:
+            self.prepare([case])
+        system, models = self.systems[case], self.models[case]
+        slaves = {}
+        try:
+            for name, comp in system.components.items():
+                source = Path(comp.source)
+                slaves[name] = FMUSlave(name, source, unzipdir=self._unzip(source),
+                                        model=models[name])
+            columns = recorded_columns(system, models, self.signals)
+            on_start(columns)
+            master = Master(system, slaves, models, self.coupling(),
+                            recorders=CallbackRecorder(columns, record), signals=self.signals)
+            result = master.run()
+            master.terminate()
+        finally:
+            for slave in slaves.values():
+                slave.close()
+        return {
+            "steps": result.steps, "step_size": result.step_size,
+            "stop_time": result.final_time, "coupling": result.coupling,
+            "sim_wall_time_s": result.wall_time, "init_time_s": result.init_time,
+            "fmu_time_s": result.fmu_time, "master_overhead_s": result.overhead_time,
+            "ssp": str(self.ssp),
+            "components": {n: str(self.replace.get(n, Path(c.source).name))
+                           for n, c in system.components.items()},
+        }
+
+    def close(self) -> None:
+        if self._own_dir:
+            shutil.rmtree(self.work_dir, ignore_errors=True)
+
+
+def _check_parameter_values(system: SystemStructure, models: dict[str, ModelInfo]) -> None:
+    """Refuse non-finite Real parameter values before any FMU is instantiated."""
+    problems = []
+    for name, comp in system.components.items():
+        for pname, value in comp.parameters.items():
+            var = models[name].variables.get(pname)
+            if var is not None and var.type == "Real":
+                try:
+                    number = float(value)
+                except (TypeError, ValueError):
+                    problems.append(f"{name}.{pname} = {value!r} is not a number")
+                    continue
+                if not math.isfinite(number):
+                    problems.append(f"{name}.{pname} = {value!r}; give a finite value")
+    if problems:
+        raise SystemStructureError(problems, source=f"case '{system.name}'")
+
+
+def make_engine(args, overrides: dict[str, dict[str, Any]], signals: list[str] | None):
+    """Build the FMI engine from parsed ``trackcosim run`` arguments."""
+    from .cli import parse_replace
+    from .fmubuild import ensure_built
+
+    ssp = Path(args.system) if args.system else ensure_built(Path(args.fmus))
+    if not ssp.is_file():
+        raise SystemStructureError("file not found; give an .ssp file written by "
+                                   "'trackcosim build' or another SSP 1.0 tool", source=str(ssp))
+    engine = FmiEngine(
+        ssp=ssp, replace=parse_replace(args.replace), overrides=overrides,
+        stop_time=args.stop, step_size=args.step, scheme=args.scheme,
+        order=[s.strip() for s in args.order.split(",")] if args.order else None,
+        signals=signals,
+    )
+    return engine, _resolve_cases(args.case, engine.variants(), ssp)
