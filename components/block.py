@@ -120,10 +120,10 @@ class Var:
         return number
 
     def range_text(self) -> str:
-        lo = "(" if self.open_min else "["
-        hi = ")" if self.open_max else "]"
-        low = "-inf" if self.min is None else repr(self.min)
-        high = "inf" if self.max is None else repr(self.max)
+        lo = "(" if self.open_min or self.min is None else "["
+        hi = ")" if self.open_max or self.max is None else "]"
+        low = "-inf" if self.min is None else f"{self.min:g}"
+        high = "inf" if self.max is None else f"{self.max:g}"
         unit = f" {self.unit}" if self.unit not in ("", "1") else ""
         return f"a value in {lo}{low}, {high}{hi}{unit}"
 

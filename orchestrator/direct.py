@@ -41,7 +41,8 @@ def recorded_columns(blocks: dict[str, Block], signals: Iterable[str] | None = N
                              if difflib.get_close_matches(m, known) else "") for m in missing]
         raise ValueError(f"unknown recorded signal(s) {', '.join(hints)}; "
                          "name them as component.variable")
-    return [c for c in cols if c[0] in wanted]
+    units = dict(cols)
+    return [(name, units[name]) for name in wanted]  # in the order asked, like the master
 
 
 def check_time_grid(t0: float, stop_time: float, step_size: float) -> int:

@@ -27,3 +27,13 @@ def direct_runs() -> dict[str, dict[str, np.ndarray]]:
 @pytest.fixture(scope="session")
 def direct_metrics(direct_runs) -> dict[str, dict[str, float]]:
     return {name: compute_metrics(s) for name, s in direct_runs.items()}
+
+
+@pytest.fixture(scope="session")
+def built(tmp_path_factory):
+    """The four FMUs and trackcosim.ssp, built once per test session."""
+    from orchestrator.fmubuild import build_all
+
+    out = tmp_path_factory.mktemp("fmus")
+    build_all(out)
+    return out
