@@ -5,16 +5,27 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= results
 
-.PHONY: install run run-direct fmus test lint bench clean
+.PHONY: install sysdeps run run-direct fmus test lint bench clean
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "error: $(PYTHON) not found; install Python 3.11 or run 'make PYTHON=/path/to/python3.11'"; exit 2; }
+	@command -v cc >/dev/null 2>&1 || { echo "error: no C compiler 'cc'; install one (Debian: apt-get install gcc)"; exit 2; }
+	@$(MAKE) --no-print-directory sysdeps
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -e '.[dev,interop]'
 	touch $(STAMP)
+
+# Ecos (ecospy) needs Debian's libtbb12; installed here when missing and we are root.
+sysdeps:
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libtbb\.so\.12'; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "installing libtbb12 (for Ecos)"; \
+	    (apt-get install -y -qq libtbb12 >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq libtbb12; }) ; \
+	  else echo "warning: libtbb12 is missing; install it (apt-get install libtbb12) to use Ecos"; fi; \
+	fi
 
 run: install
 	$(BIN)/trackcosim run --case all --out $(OUT)

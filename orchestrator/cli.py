@@ -136,7 +136,15 @@ def cmd_build(args) -> int:
     return 0
 
 
+#: Further commands live in their own modules, each with ``register(subparsers)`` that
+#: adds its parser and sets ``handler=`` (a function of the parsed args returning the
+#: exit status) as a default.
+PLUGIN_MODULES = ("orchestrator.check", "orchestrator.sweep", "orchestrator.bench")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    import importlib
+
     parser = argparse.ArgumentParser(
         prog="trackcosim",
         description="FMI 2.0 co-simulation of a tracked robot under track slip",
@@ -145,11 +153,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
+    sub.choices["run"].set_defaults(handler=cmd_run)
     _add_build(sub)
+    sub.choices["build"].set_defaults(handler=cmd_build)
+    for name in PLUGIN_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue
+        module.register(sub)
     return parser
-
-
-COMMANDS = {"run": cmd_run, "build": cmd_build}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -158,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
-        return COMMANDS[args.command](args)
+        return args.handler(args)
     except (TrackcosimError, ValueError, OSError) as exc:
         if args.debug:
             raise
