@@ -439,6 +439,6 @@ def test_unreadable_fmu_raises_load_error(tmp_path):
         read_model(tmp_path / "missing.fmu")
     junk = tmp_path / "junk.fmu"
     junk.write_bytes(b"not a zip")
-    with pytest.raises(FMULoadError, match=r"junk\.fmu.*modelDescription") as info:
+    with pytest.raises(FMULoadError, match=r"junk\.fmu.*not a zip archive") as info:
         read_model(junk)
     assert isinstance(info.value, ValueError)
