@@ -104,6 +104,6 @@ def test_unsafe_archive_entries_are_refused(tmp_path):
             zf.writestr(entry, "x")
         archive = tmp_path / "a.fmu"
         archive.write_bytes(buf.getvalue())
-        with pytest.raises(SystemStructureError, match="refus|unsafe|outside"):
+        with pytest.raises(SystemStructureError, match="refusing to extract an unsafe archive"):
             safe_extract(archive, tmp_path / "dest")
         assert not (tmp_path / "evil.txt").exists()
