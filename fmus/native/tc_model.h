@@ -109,7 +109,8 @@ int tc_model_check_consistency(const tc_data *d, void *ctx);
  * Return 0, or non-zero after logging the reason. */
 int tc_model_initialize(tc_data *d, double t0, void *ctx);
 /* Plant.step(t, h, inputs) with finite inputs and 0 < h < inf (checked by the caller).
- * Return 0, or non-zero after logging the reason (the state is then unchanged). */
+ * Return 0; -1 after logging why the step is refused (a usage error: nothing changed);
+ * or 1 after logging why the model failed. */
 int tc_model_step(tc_data *d, double t, double h, void *ctx);
 
 #endif

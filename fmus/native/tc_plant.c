@@ -8,10 +8,15 @@
  * so it is switched off here for every compiler that honours a pragma for it, and the
  * build passes -ffp-contract=off as well.
  */
+#if defined(__FAST_MATH__)
+#error "build without -ffast-math: the results must match the Python block bit for bit"
+#endif
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=off")
+/* GCC 12 ignores -ffp-contract=off in the SLP vectorizer (it emits vfmaddsub with
+ * -march=haswell and later): no contraction and no SLP vectorization here. */
+#pragma GCC optimize("fp-contract=off", "no-tree-slp-vectorize")
 #endif
 
 #include <math.h>
@@ -182,11 +187,13 @@ int tc_model_check_consistency(const tc_data *d, void *ctx)
 {
     /* Plant.check_consistency */
     if (d->real[TC_VR_iL_const] > TC_SLIP_MAX || d->real[TC_VR_iR_const] > TC_SLIP_MAX) {
-        tc_log_error(ctx, TC_BLOCK_NAME ".iL_const/iR_const must be at most " TC_SLIP_MAX_TEXT
+        char left[32], right[32];
+        tc_log_error(ctx, "invalid parameter: " TC_BLOCK_NAME ".iL_const/iR_const must be at most "
+                     TC_SLIP_MAX_TEXT
                      " (a track that slips completely cannot move the robot); got "
                      "iL_const = %s, iR_const = %s",
-                     tc_repr(d->real[TC_VR_iL_const], (char[32]){0}, 32),
-                     tc_repr(d->real[TC_VR_iR_const], (char[32]){0}, 32));
+                     tc_repr(d->real[TC_VR_iL_const], left, sizeof left),
+                     tc_repr(d->real[TC_VR_iR_const], right, sizeof right));
         return 1;
     }
     return 0;
@@ -247,7 +254,7 @@ int tc_model_step(tc_data *d, double t, double h, void *ctx)
                      TC_BLOCK_NAME ".dt = %s s; use a shorter step or a larger dt",
                      tc_repr(h, hb, sizeof hb), TC_MAX_SUBSTEPS,
                      tc_repr(d->real[TC_VR_dt], db, sizeof db));
-        return 1;
+        return -1;
     }
     /* Plant.step */
     m->wheels[0] = wL;

@@ -2,8 +2,19 @@
  *
  * MT19937 as in CPython's Modules/_randommodule.c (itself from Matsumoto and Nishimura's
  * mt19937ar.c): init_genrand, init_by_array, genrand_uint32 and random_random; uniform()
- * and gauss() as in Lib/random.py.
+ * and gauss() as in Lib/random.py.  No fused multiply-add: uniform() and gauss() would
+ * round differently.
  */
+#if defined(__FAST_MATH__)
+#error "build without -ffast-math: the results must match the Python block bit for bit"
+#endif
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
+/* as in tc_plant.c: GCC 12 ignores -ffp-contract=off in the SLP vectorizer */
+#pragma GCC optimize("fp-contract=off", "no-tree-slp-vectorize")
+#endif
+
 #include "tc_pyrandom.h"
 
 #include <math.h>
