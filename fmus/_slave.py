@@ -21,16 +21,57 @@ Variables (value reference = position, in this order):
   ``CONTINUOUS`` block and discrete otherwise; ``ModelStructure`` declares the real
   dependencies from ``Var.depends_on``.
 
-What pythonfmu 0.7.0 does with what this class returns or raises (read in its C++ wrapper):
+Statuses.  The FMU's binary is trackcosim's status shim (``fmus/shim/tc_shim.c``, built in
+by :func:`orchestrator.build.build_block_fmu`) in front of pythonfmu's library: every call
+returns the worst of pythonfmu's status and the statuses logged during the call.  So this
+class reports fmi2Warning/fmi2Error by *logging* at that status and returning normally:
 
-- any Python exception becomes ``fmi2Fatal`` (never ``fmi2Error``) and the wrapper releases
-  the Python instance; its own log line says only "unknown error".  So every failure is
-  logged here first, naming the variable, then re-raised.
-- ``do_step`` returning False becomes ``fmi2Discard``: used for a step that was refused
-  before the block advanced (non-finite input, bad step size) or that produced a
-  non-finite output.
-- log messages reach the importer only if it instantiated with ``loggingOn=fmi2True``
-  (pythonfmu drops every message otherwise, errors included).
+=============================================  =========================================
+what happens                                   the FMI call returns, the instance
+=============================================  =========================================
+block code logs a warning (``logging``, see    fmi2Warning; the call completed normally
+below) during a call
+bad parameter or initial input at              fmi2Error, message names the parameter and
+``fmi2ExitInitializationMode``                 what is accepted; not initialized: every
+(ParameterError, InputError, non-finite        later fmi2DoStep is fmi2Error ("not
+initial output)                                initialized because ...")
+non-finite input, or step size not finite      fmi2Error naming the input and the time;
+and positive, at ``fmi2DoStep``                state unchanged (a master may retry)
+block's ``step`` raises InputError             fmi2Error; the block is expected to refuse
+                                               before it changes its state
+non-finite output after a step                 fmi2Error; the state is invalid: fmi2DoStep
+                                               is refused until fmi2SetFMUstate or
+                                               fmi2Reset
+``fmi2DoStep`` before initialization or after  fmi2Error, nothing done
+``fmi2Terminate``; get/set of a wrong value
+reference or kind; setting a fixed parameter
+after initialization; a foreign FMU state
+any other exception (a bug)                    fmi2Fatal (pythonfmu releases the Python
+                                               instance; no further call is allowed)
+=============================================  =========================================
+
+fmi2Discard is not used: FMI reserves it for a step that was not completed but could be
+retried (e.g. with a smaller step) from the unchanged state, and no block here can refuse a
+step for that reason.  (pythonfmu maps ``do_step`` returning False to fmi2Discard; the
+refusals above return False *and* log an error, so they are fmi2Error.)  FMI allows only
+fmi2SetFMUstate, fmi2Reset, fmi2Terminate and fmi2FreeInstance after fmi2Error; neither
+the shim nor this class enforces that, both stay lenient (a master may retry a refused
+step with finite inputs).
+
+Block code reports non-fatal conditions through the standard :mod:`logging` module
+(``logging.getLogger(__name__).warning(...)``): inside an FMU, the bundled packages'
+loggers (``tc_<hash>.*``) feed a handler that logs each record through the slave that is
+running the block (WARNING -> fmi2Warning, ERROR and worse -> fmi2Error, lower ->
+fmi2OK), and do not propagate to the host's root logger (the host sees them as FMU
+messages instead).  Outside an FMU (the direct engine) the same records go to the host's
+logging as usual.
+
+What pythonfmu 0.7.0 itself does (read in its C++ wrapper):
+
+- any Python exception becomes ``fmi2Fatal`` and the wrapper releases the Python instance;
+  its own log line says only "unknown error".  So every failure is logged here first.
+- messages reach its logger only if it was instantiated with ``loggingOn=fmi2True``; the
+  shim always instantiates it so and filters what reaches the host itself.
 - ``fmi2GetFMUstate`` returns whatever ``_get_fmu_state`` returns (kept by reference);
   serialisation goes through the static ``_fmu_state_to_bytes``/``_fmu_state_from_bytes``.
   Here the state is every variable value plus ``block.get_state()``, JSON-normalised.
@@ -38,15 +79,18 @@ What pythonfmu 0.7.0 does with what this class returns or raises (read in its C+
   and taking the class with the deepest ``Fmi2Slave`` ancestry (any class name works); that
   code over-releases the script's globals once per instantiation, which
   ``BlockSlave.__init_subclass__`` compensates (without it: segfault at the second one).
+- getters must return a list of exactly as many values as value references asked for.
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import logging
 import math
 import re
 import sys
+import threading
 from operator import itemgetter
 from typing import Any, ClassVar
 from xml.etree.ElementTree import Element, SubElement
@@ -78,8 +122,56 @@ _PHASES = ("instantiated", "initialization", "stepping", "terminated")
 _GLOBALS_REFS: list[dict[str, Any]] = []
 
 
-class SlaveUsageError(RuntimeError):
-    """The importer called the FMU in a way FMI 2.0 does not allow (logged, then raised)."""
+class InitialOutputError(ValueError):
+    """The block's outputs at t0 are not finite for the given parameters and inputs."""
+
+
+#: Failures of ``fmi2ExitInitializationMode`` caused by the values given (fmi2Error, the
+#: instance survives); anything else is a bug (fmi2Fatal).
+_BAD_VALUES = (ParameterError, InputError, InitialOutputError)
+
+
+# -- block code logging -> FMI log messages ----------------------------------------------
+#: Per thread: ``(slave, time)`` while a slave runs block code, else absent/None.
+_RUNNING = threading.local()
+_FMI_STATUS = ((logging.ERROR, Fmi2Status.error), (logging.WARNING, Fmi2Status.warning))
+
+
+class _BlockLogHandler(logging.Handler):
+    """Logs each record through the slave running block code on this thread."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        running = getattr(_RUNNING, "context", None)
+        if running is None:  # block code outside an FMI call: the host's logging
+            logging.getLogger().handle(record)
+            return
+        slave, time = running
+        status = next((s for level, s in _FMI_STATUS if record.levelno >= level),
+                      Fmi2Status.ok)
+        when = "" if time is None else f" at t={time!r}"
+        try:
+            text = record.getMessage()
+        except Exception as error:  # a bad format in block code must not kill the call
+            text = f"{record.msg!r} (unformattable: {error})"
+        slave.log(f"{slave.instance_name}: {record.name}{when}: {text}", status)
+
+
+def _capture_bundle_logging() -> None:
+    """Route the loggers of the bundled packages (``tc_<hash>.*``) to :class:`_BlockLogHandler`.
+
+    Only when this module runs as the bundled ``tc_<hash>.slave_base`` (inside an FMU);
+    imported from the repository it leaves logging alone.
+    """
+    package, _, leaf = __name__.rpartition(".")
+    if leaf != "slave_base" or not package.startswith("tc_"):
+        return
+    logger = logging.getLogger(package)
+    if not any(isinstance(h, _BlockLogHandler) for h in logger.handlers):
+        logger.addHandler(_BlockLogHandler())
+    logger.propagate = False
+
+
+_capture_bundle_logging()
 
 
 # -- variables with the attributes pythonfmu does not write --------------------------------
@@ -118,6 +210,7 @@ class _String(_Extras, String):
 _TYPES: dict[str, type] = {"real": _Real, "integer": _Integer, "boolean": _Boolean,
                            "string": _String}
 _CONVERT: dict[str, Any] = {"real": float, "integer": int, "boolean": bool, "string": str}
+_PLACEHOLDER: dict[str, Any] = {"real": math.nan, "integer": 0, "boolean": False, "string": ""}
 
 # -- units: SI base-unit exponents for UnitDefinitions --------------------------------------
 _BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
@@ -232,6 +325,8 @@ class BlockSlave(Fmi2Slave):
         self._block: Block | None = None
         self._block_params: dict[str, Any] | None = None
         self._dirty = True
+        #: Why the instance cannot step (failed initialization, invalid state), or None.
+        self._failure: str | None = None
 
     def _register(self, group: str, var: Var) -> int:
         vr = len(self._values)
@@ -277,6 +372,11 @@ class BlockSlave(Fmi2Slave):
         """Log ``error`` (pythonfmu loses exception messages) before it is re-raised."""
         self.log(f"{self.instance_name}: {where}: {type(error).__name__}: {error}", status)
 
+    def _error(self, text: str) -> bool:
+        """Log ``text`` with fmi2Error (the call returns fmi2Error); False for ``do_step``."""
+        self.log(f"{self.instance_name}: {text}", Fmi2Status.error)
+        return False
+
     # -- FMI calls ---------------------------------------------------------------------------
     def setup_experiment(self, start_time: float, stop_time: float | None = None,
                          tolerance: float | None = None) -> None:
@@ -290,46 +390,58 @@ class BlockSlave(Fmi2Slave):
         if self._dirty or self._block is None:
             try:
                 self._build()
-            except ParameterError as error:
-                self._fail("fmi2ExitInitializationMode: invalid parameter", error,
-                           Fmi2Status.error)
-                raise
+            except _BAD_VALUES as error:
+                what = ("invalid parameter" if isinstance(error, ParameterError)
+                        else "invalid initial value")
+                self._block = self._block_params = None
+                self._failure = ("the instance is not initialized because "
+                                 f"fmi2ExitInitializationMode failed ({what}: {error})")
+                self._error(f"fmi2ExitInitializationMode: {what}: {error}; the instance is "
+                            "not initialized (fmi2Reset, set valid values and initialize "
+                            "again)")
+                return
             except Exception as error:
                 self._fail("fmi2ExitInitializationMode", error, Fmi2Status.fatal)
                 raise
+        self._failure = None
         self._phase = "stepping"
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         block = self._block
-        if block is None or self._phase != "stepping":
-            error = SlaveUsageError(f"fmi2DoStep at t={current_time!r} in phase {self._phase!r}; "
-                                    "call fmi2ExitInitializationMode first")
-            self._fail("fmi2DoStep", error, Fmi2Status.fatal)
-            raise error
+        if block is None or self._phase != "stepping" or self._failure is not None:
+            if self._failure is not None:
+                return self._error(f"fmi2DoStep at t={current_time!r} refused: {self._failure}")
+            return self._error(f"fmi2DoStep at t={current_time!r} refused in phase "
+                               f"{self._phase!r}; call fmi2ExitInitializationMode first")
         signals = self._values[self._first_input:self._first_output]
-        inputs = dict(zip(self._input_names, signals, strict=True))
         if not (0.0 < step_size < math.inf
                 and (math.isfinite(sum(signals)) or all(map(math.isfinite, signals)))):
-            bad = ", ".join(f"{n}={v!r}" for n, v in inputs.items() if not math.isfinite(v))
+            bad = ", ".join(f"{n}={v!r}" for n, v in zip(self._input_names, signals, strict=True)
+                            if not math.isfinite(v))
             reason = (f"non-finite input(s) {bad}" if bad
                       else f"step size {step_size!r} is not a finite positive number")
-            self.log(f"{self.instance_name}: fmi2DoStep at t={current_time!r}: {reason}; "
-                     "step refused, state unchanged", Fmi2Status.discard)
-            return False
+            return self._error(f"fmi2DoStep at t={current_time!r}: {reason}; step refused, "
+                               "state unchanged")
+        inputs = dict(zip(self._input_names, signals, strict=True))
+        _RUNNING.context = (self, current_time)
         try:
             block.step(current_time, step_size, inputs)
         except InputError as error:
-            self._fail(f"fmi2DoStep at t={current_time!r}", error, Fmi2Status.discard)
-            return False
+            return self._error(f"fmi2DoStep at t={current_time!r}: InputError: {error}; "
+                               "step refused")
         except Exception as error:
             self._fail(f"fmi2DoStep at t={current_time!r}", error, Fmi2Status.fatal)
             raise
+        finally:
+            _RUNNING.context = None
         if self._copy_outputs(block):
             return True
-        self.log(f"{self.instance_name}: fmi2DoStep from t={current_time!r} over "
-                 f"h={step_size!r}: non-finite output(s) {self._non_finite_outputs()}",
-                 Fmi2Status.discard)
-        return False
+        self._failure = (f"the state is invalid since fmi2DoStep from t={current_time!r} over "
+                         f"h={step_size!r} produced non-finite output(s) "
+                         f"{self._non_finite_outputs()}; restore a saved state "
+                         "(fmi2SetFMUstate) or fmi2Reset")
+        return self._error(f"fmi2DoStep from t={current_time!r} over h={step_size!r}: "
+                           f"non-finite output(s) {self._non_finite_outputs()}; {self._failure}")
 
     def terminate(self) -> None:
         self._phase = "terminated"
@@ -339,12 +451,16 @@ class BlockSlave(Fmi2Slave):
         """Construct the block from the parameter values and set the outputs valid at t0."""
         params = {name: self._values[vr] for name, vr in self._params}
         inputs = {name: self._values[vr] for name, vr in self._inputs}
-        block = self.block_class(**params)
-        block.check_inputs(inputs)
-        block.initialize(self._t0, inputs)
+        _RUNNING.context = (self, self._t0)
+        try:
+            block = self.block_class(**params)
+            block.check_inputs(inputs)
+            block.initialize(self._t0, inputs)
+        finally:
+            _RUNNING.context = None
         if not self._copy_outputs(block):
-            raise ValueError(f"non-finite initial output(s) {self._non_finite_outputs()} "
-                             f"at t0={self._t0!r}")
+            raise InitialOutputError(f"non-finite initial output(s) "
+                                     f"{self._non_finite_outputs()} at t0={self._t0!r}")
         self._block, self._block_params, self._dirty = block, params, False
 
     def _copy_outputs(self, block: Block) -> bool:
@@ -369,7 +485,7 @@ class BlockSlave(Fmi2Slave):
             except Exception:
                 self._block, self._dirty = None, False
         if not self._real_set.issuperset(vrs):
-            raise self._bad_access("get", vrs, "real")
+            return self._bad_access("get", vrs, "real")
         values = self._values
         return [values[vr] for vr in vrs]
 
@@ -401,19 +517,26 @@ class BlockSlave(Fmi2Slave):
 
     def _get(self, vrs: list[int], kind: str) -> list[Any]:
         if any(vr >= len(self._kinds) or self._kinds[vr] != kind for vr in vrs):
-            raise self._bad_access("get", vrs, kind)
+            return self._bad_access("get", vrs, kind)
         return [self._values[vr] for vr in vrs]
 
     def _set(self, vrs: list[int], values: list[Any], kind: str) -> None:
         settable = self._input_set if self._phase in ("stepping", "terminated") else (
             self._input_set | self._param_set)
         if any(vr not in settable or self._kinds[vr] != kind for vr in vrs):
-            raise self._bad_access("set", vrs, kind)
+            self._bad_access("set", vrs, kind)
+            return
         for vr, value in zip(vrs, values, strict=True):
             self._values[vr] = _CONVERT[kind](value)
         self._dirty = True
 
-    def _bad_access(self, action: str, vrs: list[int], kind: str) -> SlaveUsageError:
+    def _bad_access(self, action: str, vrs: list[int], kind: str) -> list[Any]:
+        """Log the refused access (fmi2Error); return placeholders for a getter.
+
+        Nothing is set (not even the acceptable values of the call); a getter returns NaN,
+        0, false or "" for every value reference asked for (pythonfmu reads exactly that
+        many).
+        """
         names = {vr: v.name for vr, v in self.vars.items()}
         details = []
         for vr in vrs:
@@ -425,10 +548,10 @@ class BlockSlave(Fmi2Slave):
                 group = "an output" if vr not in self._param_set | self._input_set else (
                     "a fixed parameter; set it before fmi2ExitInitializationMode")
                 details.append(f"{names[vr]!r} ({group})")
-        error = SlaveUsageError(f"fmi2{action.capitalize()}{kind.capitalize()} in phase "
-                                f"{self._phase!r} refused for {', '.join(details)}")
-        self._fail(f"fmi2{action.capitalize()}{kind.capitalize()}", error, Fmi2Status.error)
-        return error
+        function = f"fmi2{action.capitalize()}{kind.capitalize()}"
+        self._error(f"{function} in phase {self._phase!r} "
+                    f"refused for {', '.join(details)}")
+        return [_PLACEHOLDER[kind]] * len(vrs)
 
     # -- FMU state: every variable value plus the block's whole internal state ---------------
     def _get_fmu_state(self) -> dict[str, Any]:
@@ -453,17 +576,19 @@ class BlockSlave(Fmi2Slave):
 
     def _set_fmu_state(self, state: dict[str, Any]) -> None:
         names = [v.name for v in self.vars.values()]
-        if (state.get("format") != STATE_FORMAT or state.get("variables") != names
+        if not isinstance(state, dict) or (
+                state.get("format") != STATE_FORMAT or state.get("variables") != names
                 or state.get("phase") not in _PHASES):
-            error = SlaveUsageError(
-                f"fmi2SetFMUstate: the state is not from this FMU (block {state.get('block')!r},"
-                f" format {state.get('format')!r}; expected block {self.block_class.NAME!r}, "
-                f"format {STATE_FORMAT})")
-            self._fail("fmi2SetFMUstate", error, Fmi2Status.error)
-            raise error
+            given = state if isinstance(state, dict) else {}
+            self._error(f"fmi2SetFMUstate: the state is not from this FMU "
+                        f"(block {given.get('block')!r}, format {given.get('format')!r}; "
+                        f"expected block {self.block_class.NAME!r}, format {STATE_FORMAT}); "
+                        "state unchanged")
+            return
         try:
             self._values = list(state["values"])
             self._phase, self._t0, self._dirty = state["phase"], state["t0"], state["dirty"]
+            self._failure = None
             block_state = state["block_state"]
             if block_state is None:
                 self._block = self._block_params = None

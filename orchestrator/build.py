@@ -1,6 +1,8 @@
 """Build one FMI 2.0 Co-Simulation FMU from a thin pythonfmu slave script.
 
-See :func:`build_block_fmu`.  The slave scripts use :class:`fmus._slave.BlockSlave`.
+See :func:`build_block_fmu`.  The slave scripts use :class:`fmus._slave.BlockSlave`; the
+FMU's binary is the status shim of ``fmus/shim/`` (see :func:`shim_library`) in front of
+pythonfmu's library.
 """
 
 from __future__ import annotations
@@ -10,8 +12,12 @@ import hashlib
 import logging
 import os
 import re
+import shutil
+import site
+import stat
 import subprocess
 import sys
+import sysconfig
 import tempfile
 import time
 import uuid
@@ -22,7 +28,9 @@ from xml.etree import ElementTree as ET
 
 from .errors import TrackcosimError
 
-__all__ = ["BUNDLE_FORMAT", "BuildError", "build_block_fmu", "bundle_digest"]
+__all__ = ["BUNDLE_FORMAT", "REAL_SUFFIX", "RUNTIME_FILE", "SHIM_DIR", "BuildError",
+           "build_block_fmu", "bundle_digest", "find_c_compiler", "python_runtime",
+           "shim_library"]
 
 log = logging.getLogger(__name__)
 
@@ -40,6 +48,19 @@ _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 _SKIP_DIRS = {"__pycache__"}
 _SKIP_SUFFIXES = {".pyc", ".pyo"}
 _INIT_TEXT = b'"""Bundled by trackcosim: renamed copy of project sources for this FMU."""\n'
+
+#: The status shim: C sources (shipped in the FMU's ``sources/``), compiler flags, the
+#: suffix of pythonfmu's renamed library and the runtime file the shim reads.
+SHIM_DIR = REPO_ROOT / "fmus" / "shim"
+SHIM_SOURCES = ("tc_shim.c", "tc_shim.h")
+SHIM_CFLAGS = ("-std=c11", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-pthread",
+               "-Wall", "-Wextra")
+SHIM_LIBS = ("-ldl",)
+SHIM_FORMAT = "trackcosim-shim-1"  # part of the cache key: bump when the compile changes
+REAL_SUFFIX = "_pythonfmu"
+RUNTIME_FILE = "python-runtime.txt"
+#: The only platform the FMUs are built for: the shim is compiled here, for linux64.
+PLATFORM = "linux64"
 
 
 class BuildError(TrackcosimError, RuntimeError):
@@ -218,9 +239,132 @@ def _stage(stage: Path, script: Path, files: dict[str, list[tuple[str, bytes]]],
     return tag, module
 
 
+# -- the status shim ---------------------------------------------------------------------------
+_SHIM_MEMO: dict[str, bytes] = {}
+
+
+def find_c_compiler() -> str:
+    """The C compiler for the shim: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on ``PATH``."""
+    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
+    for name in candidates:
+        path = shutil.which(name)
+        if path:
+            return path
+    raise BuildError(f"no C compiler found (tried {', '.join(candidates)} on PATH): every FMU "
+                     "gets trackcosim's status shim (fmus/shim/tc_shim.c), compiled at build "
+                     "time; install one (Debian/Ubuntu: apt-get install gcc) or set CC")
+
+
+def _shim_cache_dir() -> Path | None:
+    """A private per-user cache folder in the temp dir, or None if it is not safe to use."""
+    folder = Path(tempfile.gettempdir()) / f"trackcosim-shim-{os.getuid()}"
+    try:
+        folder.mkdir(mode=0o700, exist_ok=True)
+        info = folder.lstat()
+    except OSError:
+        return None
+    private = (stat.S_ISDIR(info.st_mode) and info.st_uid == os.getuid()
+               and not info.st_mode & (stat.S_IWGRP | stat.S_IWOTH))
+    return folder if private else None
+
+
+def shim_library(cache_dir: Path | None = None) -> tuple[bytes, dict[str, bytes]]:
+    """The compiled status shim and its sources (``fmus/shim/``): ``(library, {name: bytes})``.
+
+    Compiled once per content (sources, flags, compiler and its version) and cached in
+    memory and in ``cache_dir`` (default: a private per-user folder in the temp dir), so
+    that a build of several FMUs compiles once.  The compile is reproducible (fixed file
+    names, no debug information), so a cache miss gives the same bytes.
+
+    Raises
+    ------
+    BuildError
+        If there is no C compiler or the shim does not compile.
+    """
+    sources = {name: (SHIM_DIR / name).read_bytes() for name in SHIM_SOURCES}
+    compiler = find_c_compiler()
+    command = [compiler, *SHIM_CFLAGS, "-o", "tc_shim.so", "tc_shim.c", *SHIM_LIBS]
+    version = subprocess.run([compiler, "--version"], capture_output=True, text=True,
+                             check=False).stdout.splitlines()[:1]
+    key = _digest([SHIM_FORMAT.encode(), " ".join(command[1:]).encode(), compiler.encode(),
+                   *(v.encode() for v in version),
+                   *(p for name in sorted(sources) for p in (name.encode(), sources[name]))])
+    if key in _SHIM_MEMO:
+        return _SHIM_MEMO[key], sources
+    cache = Path(cache_dir) if cache_dir is not None else _shim_cache_dir()
+    cached = cache / f"{key[:32]}.so" if cache is not None else None
+    if cached is not None and cached.is_file():
+        library = cached.read_bytes()
+    else:
+        with tempfile.TemporaryDirectory(prefix="trackcosim_shim_") as temp:
+            for name, data in sources.items():
+                Path(temp, name).write_bytes(data)
+            result = subprocess.run(command, cwd=temp, capture_output=True, text=True,
+                                    check=False)
+            if result.returncode != 0:
+                raise BuildError(f"the status shim {SHIM_DIR / 'tc_shim.c'} does not compile "
+                                 f"({' '.join(command)}):\n{result.stderr.strip()}")
+            library = Path(temp, "tc_shim.so").read_bytes()
+        if cached is not None:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=cached.parent, suffix=".partial",
+                                             delete=False) as partial:
+                partial.write(library)
+            Path(partial.name).replace(cached)  # atomic: parallel builds share the cache
+        log.debug("compiled the status shim: %s", " ".join(command))
+    _SHIM_MEMO[key] = library
+    return library, sources
+
+
+def _libpython() -> str | None:
+    """Path of the shared libpython of this interpreter, None if it has none (static)."""
+    if sysconfig.get_config_var("Py_ENABLE_SHARED"):
+        folder = sysconfig.get_config_var("LIBDIR") or ""
+        for name in (sysconfig.get_config_var("INSTSONAME"),
+                     sysconfig.get_config_var("LDLIBRARY")):
+            if name and Path(folder, name).is_file():
+                return str(Path(folder, name))
+    try:
+        maps = Path("/proc/self/maps").read_text().splitlines()
+    except OSError:
+        return None
+    for line in maps:
+        path = line.split()[-1] if line.split() else ""
+        if "/libpython3" in path and ".so" in path and Path(path).is_file():
+            return path
+    return None
+
+
+def python_runtime() -> bytes:
+    """``resources/python-runtime.txt``: the Python the FMU was built with, for the shim.
+
+    ``key=value`` lines: ``libpython`` (the shared library, absent for a static Python),
+    ``home`` (``sys.base_prefix``: its standard library) and ``path`` (the site-packages of
+    the building environment, ``os.pathsep``-joined: numpy and the other packages the
+    slave imports).  Only a non-Python host uses them; they tie the FMU to this machine's
+    Python, like pythonfmu FMUs always are.
+    """
+    lines = ["# trackcosim: the Python this FMU was built with; the status shim uses it",
+             "# in hosts without Python (TRACKCOSIM_LIBPYTHON, PYTHONHOME and PYTHONPATH",
+             "# override it)"]
+    library = _libpython()
+    if library is None:
+        log.warning("this Python has no shared libpython: the FMUs will run only in Python "
+                    "hosts (or with a libpython preloaded)")
+    else:
+        lines.append(f"libpython={library}")
+    packages = [p for p in site.getsitepackages() if Path(p).is_dir()]
+    values = [library or "", sys.base_prefix, *packages]
+    if any(c in v for v in values for c in "\r\n\0"):
+        raise BuildError(f"cannot write {RUNTIME_FILE}: a path contains a line break: {values}")
+    lines += [f"home={sys.base_prefix}", f"path={os.pathsep.join(packages)}"]
+    return ("\n".join(lines) + "\n").encode("utf-8")
+
+
 # -- post-processing ----------------------------------------------------------------------------
 def _postprocess(built: Path, *, module: str, tag: str, digest: str, model_name: str | None,
-                 variable_step: bool | None) -> tuple[str, dict[str, bytes]]:
+                 variable_step: bool | None, shim: tuple[bytes, dict[str, bytes]],
+                 runtime: bytes) -> tuple[str, dict[str, bytes]]:
     """Return (model identifier, archive entries) of the conformant, deterministic FMU."""
     with zipfile.ZipFile(built) as archive:
         entries = {info.filename: archive.read(info) for info in archive.infolist()
@@ -254,12 +398,20 @@ def _postprocess(built: Path, *, module: str, tag: str, digest: str, model_name:
     if tool is not None:
         tool.attrib.update({"bundle": tag, "bundleDigest": digest, "slaveModule": module})
 
-    if new_id != old_id:
-        for name in [n for n in entries if n.startswith("binaries/")]:
-            folder, _, file = name.rpartition("/")
-            stem, dot, suffix = file.partition(".")
-            if stem == old_id:
-                entries[f"{folder}/{new_id}{dot}{suffix}"] = entries.pop(name)
+    library = entries.get(f"binaries/{PLATFORM}/{old_id}.so")
+    if library is None:
+        raise BuildError(f"pythonfmu built no binaries/{PLATFORM}/{old_id}.so in {built}")
+    dropped = sorted(n for n in entries if n.startswith("binaries/")
+                     and not n.startswith(f"binaries/{PLATFORM}/"))
+    if dropped:
+        log.debug("%s: dropped %s (no status shim for that platform)", built.name, dropped)
+    for name in [n for n in entries if n.startswith("binaries/")]:
+        del entries[name]
+    entries[f"binaries/{PLATFORM}/{new_id}{REAL_SUFFIX}.so"] = library
+    entries[f"binaries/{PLATFORM}/{new_id}.so"] = shim[0]
+    entries[f"resources/{RUNTIME_FILE}"] = runtime
+    for name, data in shim[1].items():
+        entries[f"sources/{name}"] = data
 
     def xml_bytes() -> bytes:
         ET.indent(root, space="  ")
@@ -365,8 +517,18 @@ def build_block_fmu(
       ``canSerializeFMUstate="true"`` (the slave saves the whole block state),
       ``canHandleVariableCommunicationStepSize`` from ``variable_step``,
       ``canBeInstantiatedOnlyOncePerProcess="false"`` (instances are independent).
-    - ``modelName``/``modelIdentifier`` set to ``model_name`` and the binaries renamed
-      to match (FMI requires ``binaries/<platform>/<modelIdentifier>.<ext>``).
+    - ``modelName``/``modelIdentifier`` set to ``model_name``.
+    - The binary: FMI requires ``binaries/<platform>/<modelIdentifier>.<ext>``; that is
+      trackcosim's status shim (:func:`shim_library`, sources ``fmus/shim/``, shipped in
+      the FMU's ``sources/``), and pythonfmu's library becomes
+      ``binaries/linux64/<modelIdentifier>_pythonfmu.so`` next to it.  The shim forwards
+      every FMI call and makes it return the worst status the slave *logged* during the
+      call (pythonfmu alone can return only OK, Discard and Fatal), so the slave reports
+      bad parameters and inputs as fmi2Error and keeps the instance.  It also loads
+      libpython and sets PYTHONHOME/PYTHONPATH from ``resources/python-runtime.txt``
+      (:func:`python_runtime`) when the host has no Python, so that C hosts load the FMU
+      without LD_PRELOAD.  Only ``linux64`` is kept: pythonfmu's bare win64 DLL would
+      silently return fmi2OK where the shim returns fmi2Error.
     - ``generationDateAndTime`` removed (optional in FMI; it made every build differ).
     - The record in ``VendorAnnotations`` gets the bundle tag, digest and slave module,
       to trace an FMU back to its sources.
@@ -379,11 +541,18 @@ def build_block_fmu(
     - ``fmpy.validation.validate_fmu`` must report no problem (XML schema, variable
       names, causality/variability/initial combinations, start values, units, model
       structure); otherwise :class:`BuildError` lists them and no FMU is written.
+
+    Raises
+    ------
+    BuildError
+        Bad slave script or bundle, no C compiler (the shim is compiled, once per
+        process and cached), pythonfmu failing, or a non-conformant result.
     """
     slave_script, out_dir, slave_base = Path(slave_script), Path(out_dir), Path(slave_base)
     if slave_script.suffix != ".py" or not slave_script.is_file():
         raise BuildError(f"slave script {slave_script} is not an existing .py file")
     started = time.perf_counter()
+    shim, runtime = shim_library(), python_runtime()  # first: fail fast without a compiler
     effective = {**DEFAULT_BUNDLE, **(bundle or {})}
     files = _collect(effective)
     digest = _bundle_digest(files, slave_base)
@@ -405,7 +574,8 @@ def build_block_fmu(
             raise BuildError(f"pythonfmu could not build {slave_script} (exit code "
                              f"{result.returncode}):\n{result.stderr.strip() or result.stdout}")
         model_id, entries = _postprocess(built[0], module=module, tag=tag, digest=digest,
-                                         model_name=model_name, variable_step=variable_step)
+                                         model_name=model_name, variable_step=variable_step,
+                                         shim=shim, runtime=runtime)
         candidate = Path(temp, f"{model_id}.fmu")
         _write_zip(candidate, entries)
         if validate:

@@ -3,16 +3,22 @@
 ``tests/test_build.py`` copies this file into a temporary package ``toyblocks`` (once as
 is, once with ``SCALE`` changed) and builds FMUs from it.  The ``components`` import is
 absolute on purpose: the builder must rewrite it to the bundled, renamed package.
+
+With ``clamp`` on, every step that clamps ``y`` logs a warning through :mod:`logging`
+(the FMU turns it into an fmi2Warning of that fmi2DoStep; ``tests/test_shim.py``).
 """
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from components.block import Block, ParameterError, Var
 
 #: Multiplies every increment; the "different sources" test builds a copy with another value.
 SCALE = 1.0
+
+log = logging.getLogger(__name__)
 
 
 class ToyIntegrator(Block):
@@ -60,7 +66,9 @@ class ToyIntegrator(Block):
         self.recent.append(increment if p["mode"] == "increment" else u)
         del self.recent[: -p["window"]]
         y = p["offset"] + self.total
-        if p["clamp"]:
+        if p["clamp"] and abs(y) > p["limit"]:
+            log.warning("y = %r clamped to %r at t = %r (clamp is on)", y,
+                        max(-p["limit"], min(p["limit"], y)), t)
             y = max(-p["limit"], min(p["limit"], y))
         self.outputs = {"y": y, "y_mean": sum(self.recent) / len(self.recent),
                         "y_ff": p["gain"] * u}

@@ -26,7 +26,6 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
-    fmi2Discard,
     fmi2Error,
     fmi2Real,
     fmi2ValueReference,
@@ -83,9 +82,14 @@ def fmu_b(tmp_path_factory) -> Path:
 
 # -- importer helpers -------------------------------------------------------------------------
 class Instance:
-    """An FMU2Slave with a capturing logger and variable names resolved once."""
+    """An FMU2Slave with a capturing logger and variable names resolved once.
 
-    def __init__(self, unzipdir: Path, name: str = "toy") -> None:
+    ``model_identifier`` overrides the binary loaded (``ToyIntegrator_pythonfmu``: pythonfmu's
+    library without the status shim).
+    """
+
+    def __init__(self, unzipdir: Path, name: str = "toy", *, logging_on: bool = True,
+                 model_identifier: str | None = None) -> None:
         self.md = read_model_description(str(unzipdir))
         self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
         self.messages: list[tuple[int, str, str]] = []
@@ -94,9 +98,10 @@ class Instance:
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=str(unzipdir),
-                             modelIdentifier=self.md.coSimulation.modelIdentifier,
+                             modelIdentifier=(model_identifier
+                                              or self.md.coSimulation.modelIdentifier),
                              instanceName=name)
-        self.fmu.instantiate(callbacks=callbacks, loggingOn=True)
+        self.fmu.instantiate(callbacks=callbacks, loggingOn=logging_on)
         self.outputs = [self.vr[n] for n in ("y", "y_mean", "y_ff")]
 
     def _log(self, env, instance, status, category, message) -> None:
@@ -314,23 +319,33 @@ def test_bad_parameter_fails_exit_initialization_and_is_logged(unzip_a, params, 
     fmu = Instance(unzip_a)
     with pytest.raises(FMICallException) as raised:
         fmu.init(**params)
-    # pythonfmu 0.7.0 turns every Python exception into fmi2Fatal (no fmi2Error path).
+    # The slave logs an error and returns; the shim makes the call return fmi2Error.
     assert raised.value.function == "fmi2ExitInitializationMode"
-    assert raised.value.status >= fmi2Error
+    assert raised.value.status == fmi2Error
     errors = [m for s, c, m in fmu.messages if s == fmi2Error and c == "logStatusError"]
     assert len(errors) == 1 and f"toy.{named}" in errors[0], fmu.messages
     assert "fmi2ExitInitializationMode" in errors[0]
-    # No further call: after fmi2Fatal FMI allows none (pythonfmu released the instance).
+    # The instance survives (no fmi2Fatal): it refuses to step, and can be reset and freed.
+    with pytest.raises(FMICallException) as step:
+        fmu.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=H)
+    assert step.value.status == fmi2Error
+    assert "not initialized because fmi2ExitInitializationMode failed (invalid " in (
+        fmu.messages[-1][2])
+    fmu.fmu.reset()
+    fmu.init(u=u_of(0))
+    assert [fmu.step(k, u_of(k)) for k in range(3)] == reference(range(3))
+    fmu.close()
 
 
-def test_non_finite_input_discards_the_step_and_keeps_the_state(unzip_a):
+def test_non_finite_input_is_an_error_and_keeps_the_state(unzip_a):
     fmu = Instance(unzip_a)
     fmu.init(u=u_of(0))
     rows = [fmu.step(0, u_of(0))]
     with pytest.raises(FMICallException) as raised:
         fmu.step(1, math.nan)
-    assert raised.value.status == fmi2Discard
-    assert any(s == fmi2Discard and "u=nan" in m for s, _, m in fmu.messages), fmu.messages
+    assert raised.value.status == fmi2Error
+    assert any(s == fmi2Error and "u=nan" in m and "t=0.1" in m
+               for s, _, m in fmu.messages), fmu.messages
     rows += [fmu.step(k, u_of(k)) for k in range(1, 5)]  # the refused step changed nothing
     assert rows == reference(range(5))
     fmu.close()
@@ -340,9 +355,16 @@ def test_setting_a_fixed_parameter_after_initialization_is_refused(unzip_a):
     fmu = Instance(unzip_a)
     fmu.init()
     with pytest.raises(FMICallException) as raised:
-        fmu.fmu.setReal([fmu.vr["gain"]], [4.0])
-    assert raised.value.status >= fmi2Error
+        fmu.fmu.setReal([fmu.vr["gain"], fmu.vr["u"]], [4.0, 9.0])
+    assert raised.value.status == fmi2Error
     assert any("'gain'" in m and "fixed parameter" in m for _, _, m in fmu.messages)
+    with pytest.raises(FMICallException) as wrong_type:
+        fmu.fmu.getReal([fmu.vr["window"]])
+    assert wrong_type.value.status == fmi2Error
+    assert "'window' (is integer, not real)" in fmu.messages[-1][2]
+    # Nothing was set (not even u), and the instance goes on.
+    assert [fmu.step(k, u_of(k)) for k in range(3)] == reference(range(3))
+    fmu.close()
 
 
 # -- cost -----------------------------------------------------------------------------------------
