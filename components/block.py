@@ -137,6 +137,9 @@ class Block:
     PARAMETERS: ClassVar[tuple[Var, ...]] = ()
     INPUTS: ClassVar[tuple[Var, ...]] = ()
     OUTPUTS: ClassVar[tuple[Var, ...]] = ()
+    #: Outputs whose value at t0 (set by ``initialize``) also uses these inputs, beyond
+    #: their ``depends_on`` (FMI ModelStructure/InitialUnknowns dependencies).
+    INITIAL_DEPENDS_ON: ClassVar[dict[str, tuple[str, ...]]] = {}
 
     params: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, float] = field(default_factory=dict)

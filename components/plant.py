@@ -81,6 +81,9 @@ class Plant(Block):
         Var("vR", "m/s", "Actual right track speed r wR (1 - iR)", 0.0, depends_on=()),
     )
 
+    # At t0 the forward and track speeds come from the wheel commands set at initialization.
+    INITIAL_DEPENDS_ON = {name: ("wL", "wR") for name in ("v_x", "v_x_m", "vL", "vR")}
+
     @classmethod
     def check_consistency(cls, params: dict[str, Any]) -> None:
         if params["iL_const"] > SLIP_MAX or params["iR_const"] > SLIP_MAX:

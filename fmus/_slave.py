@@ -646,7 +646,10 @@ class BlockSlave(Fmi2Slave):
             direct = [index[name] for name in (var.depends_on or ())]
             SubElement(outputs, "Unknown", index=index[var.name],
                        dependencies=" ".join(sorted(direct, key=int)))
-            # At t0 an output may use the parameters and the inputs it depends on directly.
+            # At t0 an output may use the parameters, the inputs it depends on directly and
+            # those the block declares for initialization (Block.INITIAL_DEPENDS_ON).
+            at_t0 = set(direct + parameters) | {
+                index[name] for name in cls.INITIAL_DEPENDS_ON.get(var.name, ())}
             SubElement(initial, "Unknown", index=index[var.name],
-                       dependencies=" ".join(sorted(direct + parameters, key=int)))
+                       dependencies=" ".join(sorted(at_t0, key=int)))
         return root

@@ -80,7 +80,7 @@ IMPLEMENTED_PROFILES = ("none", "constant", "paper", "random")
 #: Outputs whose value at t0 (``Plant.initialize``) uses the inputs: the instantaneous
 #: forward speed and the track speeds r*w*(1 - i).  During a step no output depends
 #: directly on an input (``Var.depends_on``): those are the values at t + h.
-INITIAL_INPUT_DEPENDENT = frozenset({"v_x", "v_x_m", "vL", "vR"})
+INITIAL_INPUT_DEPENDENT = frozenset(Plant.INITIAL_DEPENDS_ON)
 
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)

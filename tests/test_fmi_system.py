@@ -195,3 +195,15 @@ def test_fmus_declare_units_and_no_direct_feedthrough(built):
         for out in cls.OUTPUTS:
             assert md.output_dependencies[out.name] == (), (name, out.name)
         assert not math.isnan(md.variables[cls.OUTPUTS[0].name].value_reference)
+
+
+def test_initial_unknowns_declare_the_t0_input_dependencies(built):
+    """v_x and the track speeds at t0 come from the wheel commands set at initialization."""
+    import fmpy
+
+    md = fmpy.read_model_description(str(built / "trackcosim_plant.fmu"))
+    initial = {u.variable.name: {d.name for d in (u.dependencies or [])}
+               for u in md.initialUnknowns}
+    for name in ("v_x", "v_x_m", "vL", "vR"):
+        assert {"wL", "wR"} <= initial[name], name
+    assert not ({"wL", "wR"} & initial["X"])
