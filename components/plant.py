@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 import random
-from typing import Any
+from typing import Any, ClassVar
 
 from .block import Block, ParameterError, Var
 from .slip import PROFILES, SLIP_MAX, make_profile
@@ -82,7 +82,8 @@ class Plant(Block):
     )
 
     # At t0 the forward and track speeds come from the wheel commands set at initialization.
-    INITIAL_DEPENDS_ON = {name: ("wL", "wR") for name in ("v_x", "v_x_m", "vL", "vR")}
+    INITIAL_DEPENDS_ON: ClassVar[dict[str, tuple[str, ...]]] = {
+        name: ("wL", "wR") for name in ("v_x", "v_x_m", "vL", "vR")}
 
     @classmethod
     def check_consistency(cls, params: dict[str, Any]) -> None:
