@@ -25,8 +25,12 @@ class UsageError(TrackcosimError, ValueError):
     """A command-line argument is malformed."""
 
 
-def parse_value(text: str, where: str) -> Any:
-    """Command-line value: true/false, an integer, a float or else a string."""
+def parse_value(text: str) -> Any:
+    """Command-line value: true/false, an integer, a finite float, or else the text.
+
+    ``nan``/``inf`` stay text: a string parameter may take them, and a numeric parameter
+    refuses them with a message naming it (the engines check against the types).
+    """
     low = text.strip().lower()
     if low in ("true", "false"):
         return low == "true"
@@ -38,9 +42,7 @@ def parse_value(text: str, where: str) -> Any:
         value = float(text)
     except ValueError:
         return text
-    if not math.isfinite(value):
-        raise UsageError(f"{where}: {text!r} is not a finite number; give a finite value")
-    return value
+    return value if math.isfinite(value) else text
 
 
 def parse_sets(items: list[str] | None) -> dict[str, dict[str, Any]]:
@@ -54,7 +56,7 @@ def parse_sets(items: list[str] | None) -> dict[str, dict[str, Any]]:
                 f"--set {item!r}: write --set COMPONENT.PARAMETER=VALUE, "
                 "e.g. --set plant.slip_profile=constant"
             )
-        out.setdefault(comp, {})[param] = parse_value(value, f"--set {name}")
+        out.setdefault(comp, {})[param] = parse_value(value)
     return out
 
 
@@ -168,6 +170,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import faulthandler
+
+    # A crash in native FMU code kills the process: say where, at least on stderr.  Rows
+    # recorded up to the last completed step are on disk already (flushed per row).
+    if not faulthandler.is_enabled():
+        faulthandler.enable()
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,

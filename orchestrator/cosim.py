@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .errors import SystemStructureError
+from .errors import FMUError, ParameterValueError, SystemStructureError
 from .fmu import FMUSlave, ModelInfo, read_model
 from .master import GaussSeidel, Jacobi, Master, recorded_columns, step_count
 from .recording import CallbackRecorder
@@ -51,6 +51,7 @@ class FmiEngine:
     scheme: str = "gauss-seidel"
     order: list[str] | None = None
     signals: list[str] | None = None
+    dry_init: bool = True
     name: str = "fmi"
     work_dir: Path | None = None
     systems: dict[str, SystemStructure] = field(default_factory=dict)
@@ -115,7 +116,43 @@ class FmiEngine:
             recorded_columns(system, models, self.signals)
             step_count(system.start_time, system.stop_time, system.step_size)
             _check_parameter_values(system, models)
+            if self.dry_init:
+                self._dry_initialize(case, system, models)
             self.systems[case], self.models[case] = system, models
+
+    def _slaves(self, system: SystemStructure, models: dict[str, ModelInfo]):
+        return {name: FMUSlave(name, Path(comp.source), unzipdir=self._unzip(Path(comp.source)),
+                               model=models[name])
+                for name, comp in system.components.items()}
+
+    def _dry_initialize(self, case: str, system: SystemStructure,
+                        models: dict[str, ModelInfo]) -> None:
+        """Initialize every FMU once with the case's parameters, so that a value an FMU
+        refuses stops the run before any case has started (then free the instances)."""
+        slaves = self._slaves(system, models)
+        fmu_log = logging.getLogger("trackcosim.fmu")
+        level = fmu_log.level
+        fmu_log.setLevel(logging.CRITICAL)  # the messages go into the error raised below
+        try:
+            for name, slave in slaves.items():
+                try:
+                    slave.instantiate()
+                    slave.setup_experiment(system.start_time, system.stop_time)
+                    slave.set_parameters(system.components[name].parameters)
+                    slave.enter_initialization_mode()
+                    slave.exit_initialization_mode()
+                    slave.terminate()
+                except FMUError as exc:
+                    detail = "; ".join(m for m in exc.messages if "[OK]" not in m) or str(exc)
+                    raise ParameterValueError(
+                        f"case '{case}': component '{name}' "
+                        f"({Path(system.components[name].source).name}) refused its parameters "
+                        f"at initialization: {detail}. Fix the value (--set or the SSP "
+                        "parameter set)") from exc
+        finally:
+            fmu_log.setLevel(level)
+            for slave in slaves.values():
+                slave.close()
 
     # -- running ------------------------------------------------------------------------
     def run(self, case: str, record, on_start) -> dict[str, Any]:
@@ -124,10 +161,7 @@ class FmiEngine:
         system, models = self.systems[case], self.models[case]
         slaves = {}
         try:
-            for name, comp in system.components.items():
-                source = Path(comp.source)
-                slaves[name] = FMUSlave(name, source, unzipdir=self._unzip(source),
-                                        model=models[name])
+            slaves = self._slaves(system, models)
             columns = recorded_columns(system, models, self.signals)
             on_start(columns)
             master = Master(system, slaves, models, self.coupling(),

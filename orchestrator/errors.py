@@ -92,8 +92,11 @@ class FMUError(TrackcosimError, RuntimeError):
         text = f"FMU '{self.fmu}' failed {when}: {self.function} returned status {self.status}."
         if self.detail:
             text += f" {self.detail}"
-        if self.messages:
-            text += " Its log messages: " + " | ".join(m.strip() for m in self.messages)
+        # The problem is in the Warning-and-worse lines; routine [OK] lines only if alone.
+        relevant = [m.strip() for m in self.messages if not m.lstrip().startswith("[OK]")]
+        shown = relevant or [m.strip() for m in self.messages[-5:]]
+        if shown:
+            text += " Its log messages: " + " | ".join(shown)
         else:
             text += " The FMU logged no messages (instantiate it with logging on to get more)."
         return text
@@ -153,3 +156,7 @@ class FMULoadError(TrackcosimError, ValueError):
         if fix:
             text += f". {fix}"
         super().__init__(text)
+
+
+class ParameterValueError(TrackcosimError, ValueError):
+    """An FMU refused a parameter value at initialization (the message names it)."""

@@ -52,7 +52,7 @@ def test_system_file_replace_set_step_stop_and_signals(built, tmp_path):
     (["--order", "plant,controller"], "order"),
     (["--signals", "plant.Xx"], "plant.X"),
     (["--step", "0.07"], "0.07"),
-    (["--set", "plant.b=inf"], "finite"),
+    (["--set", "plant.b=inf"], "expected a real number, got 'inf'"),
 ])
 def test_bad_input_stops_before_the_first_step(built, tmp_path, capsys, args, message):
     code = fmi_run(built, tmp_path, *(args if args[0] == "--case" else
