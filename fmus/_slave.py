@@ -88,6 +88,7 @@ import copy
 import json
 import logging
 import math
+import os
 import re
 import sys
 import threading
@@ -269,6 +270,25 @@ def _block_layout(cls: type[Block]) -> tuple[tuple[str, Var], ...]:
     return layout
 
 
+def _dedupe_sys_path() -> None:
+    """pythonfmu prepends the resources folder to ``sys.path`` at every instantiation and
+    never removes it: without this, a process that instantiates FMUs over and over grows
+    ``sys.path`` (and every later import's search) without bound.  Keep the first copy of
+    each entry, and drop FMU resources folders that no longer exist (extracted FMUs that
+    their importer has removed)."""
+    seen: set[str] = set()
+    kept = []
+    for entry in sys.path:
+        if entry in seen:
+            continue
+        seen.add(entry)
+        if os.path.basename(entry.rstrip("/")) == "resources" and not os.path.isdir(entry):
+            continue
+        kept.append(entry)
+    if len(kept) != len(sys.path):
+        sys.path[:] = kept
+
+
 class BlockSlave(Fmi2Slave):
     """FMI 2.0 CS slave around one :class:`Block`; subclasses set ``block_class`` only.
 
@@ -301,6 +321,7 @@ class BlockSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
+        _dedupe_sys_path()
         cls = self.block_class
         doc = (cls.__doc__ or "").strip().splitlines()
         self.description = doc[0] if doc else f"trackcosim block {cls.NAME}"

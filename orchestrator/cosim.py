@@ -4,7 +4,8 @@ Each case is an SSP variant.  Before the first step of any case, every variant i
 the command-line changes are applied (``--replace``, ``--set``, step, stop, order), the
 FMUs' model descriptions are read and the whole system is checked, so bad input stops
 the run before anything is computed.  Each FMU is extracted once (safely) and its
-extracted folder is shared by all instances and cases.
+extracted folder is shared by all instances and cases; running a case again reuses its
+instances through fmi2Reset.
 """
 
 from __future__ import annotations
@@ -58,6 +59,9 @@ class FmiEngine:
     models: dict[str, dict[str, ModelInfo]] = field(default_factory=dict)
     _unzipped: dict[Path, Path] = field(default_factory=dict)
     _model_cache: dict[Path, ModelInfo] = field(default_factory=dict)
+    #: Per case, the instances and master of its last run, reset (fmi2Reset) and reused by
+    #: the next run of that case: no re-instantiation, no re-extraction.
+    _live: dict[str, tuple[dict[str, FMUSlave], Master]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._own_dir = self.work_dir is None
@@ -159,18 +163,24 @@ class FmiEngine:
         if case not in self.systems:
             self.prepare([case])
         system, models = self.systems[case], self.models[case]
-        slaves = {}
+        columns = recorded_columns(system, models, self.signals)
+        on_start(columns)
+        live = self._live.pop(case, None)
         try:
-            slaves = self._slaves(system, models)
-            columns = recorded_columns(system, models, self.signals)
-            on_start(columns)
-            master = Master(system, slaves, models, self.coupling(),
-                            recorders=CallbackRecorder(columns, record), signals=self.signals)
-            result = master.run()
-            master.terminate()
-        finally:
-            for slave in slaves.values():
-                slave.close()
+            if live is None:
+                slaves = self._slaves(system, models)
+                live = (slaves, Master(system, slaves, models, self.coupling(),
+                                       signals=self.signals))
+            else:
+                live[1].reset()  # fmi2Reset: reuse the instances of the last run
+            result = live[1].run(recorders=CallbackRecorder(columns, record))
+            live[1].terminate()
+        except BaseException:
+            if live is not None:  # an instance in an error state is not reused
+                for slave in live[0].values():
+                    slave.close()
+            raise
+        self._live[case] = live
         return {
             "steps": result.steps, "step_size": result.step_size,
             "stop_time": result.final_time, "coupling": result.coupling,
@@ -182,6 +192,11 @@ class FmiEngine:
         }
 
     def close(self) -> None:
+        """Free every live instance and remove the extracted FMUs."""
+        for slaves, _ in self._live.values():
+            for slave in slaves.values():
+                slave.close()
+        self._live.clear()
         if self._own_dir:
             shutil.rmtree(self.work_dir, ignore_errors=True)
 
