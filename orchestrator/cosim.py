@@ -115,11 +115,17 @@ class FmiEngine:
         for case in cases:
             system = self.load(case)
             models = {n: self._model(Path(c.source)) for n, c in system.components.items()}
-            validate(system, models)
-            self.coupling().resolve_order(system)
-            recorded_columns(system, models, self.signals)
-            step_count(system.start_time, system.stop_time, system.step_size)
-            _check_parameter_values(system, models)
+            try:
+                validate(system, models)
+                self.coupling().resolve_order(system)
+                recorded_columns(system, models, self.signals)
+                step_count(system.start_time, system.stop_time, system.step_size)
+                _check_parameter_values(system, models)
+            except SystemStructureError as exc:  # say which file the system came from
+                if str(self.ssp) in str(exc):
+                    raise
+                raise SystemStructureError(exc.problems,
+                                           source=f"{self.ssp} (case '{case}')") from None
             if self.dry_init:
                 self._dry_initialize(case, system, models)
             self.systems[case], self.models[case] = system, models
