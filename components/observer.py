@@ -132,7 +132,9 @@ class Observer(Block):
         self.outputs.update(iL_hat=p["iL0"], iR_hat=p["iR0"], phi_hat=p["phi0"])
 
     def _filters_for(self, h: float) -> dict[str, LowPass]:
-        if self.h != h:
+        # Hosts that count time in integer ticks (libcosim: nanoseconds) pass h with the
+        # last bits off (0.09999999999999998 for 0.1): that is the same step.
+        if self.h is None or abs(h - self.h) > 1e-9 * self.h:
             if self.h is not None:
                 raise ParameterError(
                     f"observer: communication step changed from {self.h} s to {h} s; "

@@ -634,8 +634,12 @@ class FMUSlave:
         self._initialized = True
 
     def reset(self) -> None:
-        """``fmi2Reset``: back to the instantiated state (parameters at start values)."""
+        """``fmi2Reset``: back to the instantiated state (parameters at start values).
+
+        The captured log messages are cleared too, so an error in the next run shows only
+        that run's messages."""
         self._call("fmi2Reset")
+        self._messages.clear()
         self._initialized = False
         self.time = math.nan
 

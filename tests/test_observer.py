@@ -117,3 +117,13 @@ def test_observer_state_round_trip():
         obs.step(2.0 + 0.1 * k, 0.1, {**u, "X": 1.3 + 0.02 * k})
         assert obs.outputs == first[k]
     assert psaved["state"]
+
+
+def test_a_step_off_in_the_last_bits_is_the_same_step():
+    """libcosim counts nanoseconds and passes 0.09999999999999998 for 0.1."""
+    obs = Observer()
+    u = {"X": 0.0, "Y": 0.0, "theta": 0.0, "v_x": 0.1, "wL": 1.0, "wR": 1.0}
+    obs.step(0.0, 0.1, u)
+    obs.step(0.1, 0.09999999999999998, u)
+    obs.step(0.2, 0.10000000000000003, u)
+    assert math.isfinite(obs.outputs["iL_hat"])
