@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 from .block import Block, ParameterError, Var
 
+KNOT_TOL = 1e-9  # s
+
 PAPER_SEGMENTS = (
     f"line 10 0.2; arc 10 {math.pi / 30!r} {-math.pi / 30!r}; line 10 0.2"
 )
@@ -106,7 +108,9 @@ class Trajectory:
         if t < self.t0:
             return self.knots[0][1], 0.0, 0.0
         for (t_start, pose), seg in zip(self.knots, self.segments, strict=True):
-            if t < t_start + seg.duration:
+            # A time within KNOT_TOL below a knot belongs to the next segment: hosts that
+            # accumulate time (t += h) reach 9.99999999999998 for the knot at 10 s.
+            if t < t_start + seg.duration - KNOT_TOL:
                 return advance(pose, seg.v, seg.omega, t - t_start), seg.v, seg.omega
         return self.end, 0.0, 0.0
 

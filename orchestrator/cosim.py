@@ -18,6 +18,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .check import check_replacements
 from .errors import FMUError, ParameterValueError, SystemStructureError
 from .fmu import FMUSlave, ModelInfo, read_model
 from .master import GaussSeidel, Jacobi, Master, recorded_columns, step_count
@@ -112,6 +113,7 @@ class FmiEngine:
 
     def prepare(self, cases: list[str]) -> None:
         """Load and check every case; raise before any case runs if one is bad."""
+        check_replacements(self.replace)  # against the FMU contract, before reading them
         for case in cases:
             system = self.load(case)
             models = {n: self._model(Path(c.source)) for n, c in system.components.items()}

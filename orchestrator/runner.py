@@ -80,6 +80,16 @@ class _CaseSink:
         return out
 
 
+def _unwrapped(series: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Signals of a single wrapping component (a container FMU ``loop`` holding the
+    loop: ``loop.plant.X``) under the inner names (``plant.X``) the metrics use."""
+    names = [n for n in series if n != "time"]
+    outer = {n.split(".", 1)[0] for n in names}
+    if len(outer) != 1 or not all(n.count(".") >= 2 for n in names):
+        return series
+    return {("time" if n == "time" else n.split(".", 1)[1]): v for n, v in series.items()}
+
+
 def run_case(engine: Engine, case: str, out_dir: Path) -> CaseOutcome:
     case_dir = out_dir / case
     case_dir.mkdir(parents=True, exist_ok=True)
@@ -98,7 +108,7 @@ def run_case(engine: Engine, case: str, out_dir: Path) -> CaseOutcome:
             "wall_time_s": time.perf_counter() - start, "rows": len(sink.rows)}
     series = sink.series()
     try:
-        metrics = compute_metrics(series)
+        metrics = compute_metrics(_unwrapped(series))
     except KeyError as exc:
         log.warning("case %s: metrics need signal %s, which was not recorded", case, exc)
         metrics = {}

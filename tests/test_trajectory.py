@@ -12,9 +12,10 @@ def paper() -> Trajectory:
 
 def test_paper_trajectory_is_consistent_line_arc_line():
     traj = paper()
-    p10, v, w = traj(10.0 - 1e-12)
-    assert p10.X == pytest.approx(1 + 2 * math.cos(math.pi / 3))
-    assert p10.Y == pytest.approx(2 * math.sin(math.pi / 3))
+    p10, v, w = traj(10.0 - 1e-6)
+    assert p10.X == pytest.approx(1 + 2 * math.cos(math.pi / 3), abs=1e-6)
+    assert p10.Y == pytest.approx(2 * math.sin(math.pi / 3), abs=1e-6)
+    p10 = traj(10.0)[0]
     assert (v, w) == (0.2, 0.0)
     # the arc: radius 1 m, clockwise from heading pi/3 to 0
     _, v, w = traj(15.0)
@@ -61,3 +62,15 @@ def test_user_segments_and_block_outputs():
 def test_malformed_segments_say_what_is_expected(text):
     with pytest.raises(ParameterError, match="segment"):
         Reference(segments=text)
+
+
+def test_a_time_accumulated_to_just_below_a_knot_belongs_to_the_next_segment():
+    """Hosts that add up t += 0.1 reach 9.99999999999998 for the knot at 10 s."""
+    traj = paper()
+    t = 0.0
+    for _ in range(100):
+        t += 0.1
+    assert t < 10.0
+    pose, v, w = traj(t)
+    assert (v, w) == traj(10.0)[1:]
+    assert pose.X == pytest.approx(traj(10.0)[0].X, abs=1e-12)
