@@ -102,15 +102,21 @@ CASES: dict[str, Case] = {
 PAPER_CASES = ("bc-noslip", "bc-slip", "abc-slip", "abc-ssmo")
 
 
-def resolve_cases(name: str) -> list[str]:
-    """``"all"`` or a case name (or comma-separated names) -> list of case names."""
-    if name == "all":
-        return list(CASES)
-    names = [n.strip() for n in name.split(",") if n.strip()]
-    unknown = [n for n in names if n not in CASES]
+def select_cases(requested: str, available: list[str]) -> list[str]:
+    """``"all"`` or a case name (or comma-separated names) -> the cases, in that order;
+    ValueError naming the unknown ones and what is available."""
+    if requested == "all":
+        return list(available)
+    names = [n.strip() for n in requested.split(",") if n.strip()]
+    unknown = [n for n in names if n not in available]
     if unknown or not names:
         raise ValueError(
-            f"unknown case {', '.join(unknown) or name!r}; choose 'all' or one of "
-            + ", ".join(CASES)
+            f"unknown case {', '.join(unknown) or requested!r}; choose 'all' or one of "
+            + ", ".join(available)
         )
     return names
+
+
+def resolve_cases(name: str) -> list[str]:
+    """The built-in cases selected by ``name`` (see :func:`select_cases`)."""
+    return select_cases(name, list(CASES))

@@ -89,7 +89,6 @@ import json
 import logging
 import math
 import os
-import re
 import sys
 import threading
 from operator import itemgetter
@@ -102,6 +101,7 @@ from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from components.block import Block, InputError, ParameterError, Var
+from components.units import base_unit
 
 #: The pythonfmu version this base was written against.  All pythonfmu FMUs of a process
 #: share one ``pythonfmu`` package (the first one imported), so a mismatch is refused
@@ -213,29 +213,6 @@ _TYPES: dict[str, type] = {"real": _Real, "integer": _Integer, "boolean": _Boole
 _CONVERT: dict[str, Any] = {"real": float, "integer": int, "boolean": bool, "string": str}
 _PLACEHOLDER: dict[str, Any] = {"real": math.nan, "integer": 0, "boolean": False, "string": ""}
 
-# -- units: SI base-unit exponents for UnitDefinitions --------------------------------------
-_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-_DERIVED: dict[str, dict[str, int]] = {
-    **{b: {b: 1} for b in _BASE},
-    "N": {"kg": 1, "m": 1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
-    "W": {"kg": 1, "m": 2, "s": -3}, "Pa": {"kg": 1, "m": -1, "s": -2},
-    "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "Hz": {"s": -1}, "1": {},
-}
-_TOKEN = re.compile(r"^([A-Za-z]+|1)(-?\d+)?$")
-
-
-def base_unit(unit: str) -> dict[str, int] | None:
-    """SI exponents of ``unit`` (``"m/s2"``, ``"N.m"``, ``"kg.m2"``, ``"1"``), None if unknown."""
-    exponents: dict[str, int] = {}
-    for sign, part in zip((1, -1), unit.split("/", 1), strict=False):
-        for token in part.split("."):
-            match = _TOKEN.match(token)
-            if match is None or match.group(1) not in _DERIVED:
-                return None
-            power = sign * int(match.group(2) or 1)
-            for base, exp in _DERIVED[match.group(1)].items():
-                exponents[base] = exponents.get(base, 0) + power * exp
-    return {b: e for b, e in exponents.items() if e}
 
 
 def _tuple_getter(names: tuple[str, ...]) -> Any:

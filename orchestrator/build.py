@@ -234,9 +234,51 @@ def _stage(stage: Path, script: Path, files: dict[str, list[tuple[str, bytes]]],
                 init = folder / "__init__.py"
                 if not init.exists():
                     init.write_bytes(_INIT_TEXT)
-    (stage / f"{module}.py").write_bytes(rewrite(script_source, str(script),
-                                                 allow_relative=False))
+    script_text = rewrite(script_source, str(script), allow_relative=False)
+    (stage / f"{module}.py").write_bytes(_with_binding(script_text, tag))
     return tag, module
+
+
+#: Prepended to every slave script.  FMUs with identical bundled sources share one package
+#: name, so the first one loaded in a process owns ``sys.modules[tag]`` and its
+#: ``__path__``; if its extracted folder is removed later, the next FMU could not import a
+#: submodule that nobody had imported yet.  Each instantiation (pythonfmu re-executes the
+#: script) therefore puts its own, existing copy first on the package paths.
+_BINDING = """\
+def _tc_bind(tag):
+    import os, sys
+    here = globals().get("__file__")
+    if not here:
+        return
+    root = os.path.join(os.path.dirname(os.path.abspath(here)), tag)
+    for name, module in list(sys.modules.items()):
+        path = getattr(module, "__path__", None)
+        if path is None or not (name == tag or name.startswith(tag + ".")):
+            continue
+        folder = os.path.join(root, *name.split(".")[1:])
+        if folder not in path and os.path.isdir(folder):
+            path.insert(0, folder)
+
+
+_tc_bind({tag!r})
+del _tc_bind
+"""
+
+
+def _with_binding(source: bytes, tag: str) -> bytes:
+    """``source`` with :data:`_BINDING` after its docstring and ``__future__`` imports."""
+    tree = ast.parse(source)
+    line = 0  # insert after this many lines
+    for index, node in enumerate(tree.body):
+        is_doc = (index == 0 and isinstance(node, ast.Expr)
+                  and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str))
+        is_future = isinstance(node, ast.ImportFrom) and node.module == "__future__"
+        if not (is_doc or is_future):
+            break
+        line = node.end_lineno or line
+    lines = source.decode("utf-8").splitlines(keepends=True)
+    binding = "\n" + _BINDING.format(tag=tag) + "\n\n"
+    return ("".join(lines[:line]) + binding + "".join(lines[line:])).encode("utf-8")
 
 
 # -- the status shim ---------------------------------------------------------------------------

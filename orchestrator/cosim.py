@@ -18,6 +18,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from components.scenario import select_cases
+
 from .check import check_replacements
 from .errors import FMUError, ParameterValueError, SystemStructureError
 from .fmu import FMUSlave, ModelInfo, read_model
@@ -30,15 +32,11 @@ log = logging.getLogger(__name__)
 
 
 def _resolve_cases(requested: str, variants: list[str], ssp: Path) -> list[str]:
-    if requested == "all":
-        return list(variants)
-    names = [n.strip() for n in requested.split(",") if n.strip()]
-    unknown = [n for n in names if n not in variants]
-    if unknown or not names:
-        raise SystemStructureError(
-            f"unknown case {', '.join(unknown) or requested!r}; this system has the cases "
-            f"(SSP variants) {', '.join(variants)}, or use 'all'", source=str(ssp))
-    return names
+    try:
+        return select_cases(requested, variants)
+    except ValueError as exc:
+        raise SystemStructureError(f"{exc} (the cases are the SSP's variants)",
+                                   source=str(ssp)) from None
 
 
 @dataclass

@@ -37,6 +37,7 @@ from xml.etree import ElementTree as ET
 from components import slip
 from components.block import Var
 from components.plant import Plant
+from components.units import base_unit
 
 from .errors import TrackcosimError
 
@@ -89,15 +90,6 @@ _KIND = {"real": "TC_REAL", "integer": "TC_INTEGER", "boolean": "TC_BOOLEAN",
 _XML_TYPE = {"real": "Real", "integer": "Integer", "boolean": "Boolean", "string": "String"}
 _GROUP = {"parameter": "TC_PARAMETER", "input": "TC_INPUT", "output": "TC_OUTPUT"}
 
-# SI base-unit exponents for UnitDefinitions (fmpy validate wants every unit defined).
-_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-_DERIVED: dict[str, dict[str, int]] = {
-    **{b: {b: 1} for b in _BASE},
-    "N": {"kg": 1, "m": 1, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
-    "W": {"kg": 1, "m": 2, "s": -3}, "Pa": {"kg": 1, "m": -1, "s": -2},
-    "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "Hz": {"s": -1}, "1": {},
-}
-_UNIT_TOKEN = re.compile(r"^([A-Za-z]+|1)(-?\d+)?$")
 
 
 class NativeBuildError(TrackcosimError, RuntimeError):
@@ -277,20 +269,6 @@ def _interface_table(layout: Sequence[tuple[str, Var]]) -> str:
     return "\n".join(lines)
 
 
-def _base_unit(unit: str) -> dict[str, int] | None:
-    """SI exponents of ``unit`` (``"m/s2"``, ``"rad/s"``, ``"1"``), None if unknown."""
-    exponents: dict[str, int] = {}
-    for sign, part in zip((1, -1), unit.split("/", 1), strict=False):
-        for token in part.split("."):
-            match = _UNIT_TOKEN.match(token)
-            if match is None or match.group(1) not in _DERIVED:
-                return None
-            power = sign * int(match.group(2) or 1)
-            for base, exp in _DERIVED[match.group(1)].items():
-                exponents[base] = exponents.get(base, 0) + power * exp
-    return {b: e for b, e in exponents.items() if e}
-
-
 def _description(group: str, var: Var) -> str:
     """The variable description, as fmus/_slave.py writes it for the pythonfmu FMU."""
     text = var.description
@@ -336,7 +314,7 @@ def _model_description(layout: Sequence[tuple[str, Var]], guid: str, model_id: s
     definitions = ET.SubElement(root, "UnitDefinitions")
     for unit in units:
         node = ET.SubElement(definitions, "Unit", name=unit)
-        exponents = _base_unit(unit)
+        exponents = base_unit(unit)
         if exponents is not None:
             ET.SubElement(node, "BaseUnit", {b: str(e) for b, e in exponents.items()})
 

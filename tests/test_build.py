@@ -458,7 +458,7 @@ def test_block_declarations_are_checked_when_the_slave_class_is_defined():
 
 
 def test_base_units_of_unit_strings():
-    from fmus._slave import base_unit
+    from components.units import base_unit
 
     assert base_unit("m/s2") == {"m": 1, "s": -2}
     assert base_unit("N.m") == {"kg": 1, "m": 2, "s": -2}

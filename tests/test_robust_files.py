@@ -71,16 +71,22 @@ def test_bad_fmu_files_are_refused_with_the_reason(plant, tmp_path, kind):
     assert str(path) in str(info.value)
 
 
-@pytest.mark.parametrize("kind", ["truncated", "entities", "fmi1", "model-exchange"])
-def test_cli_replace_with_a_bad_fmu_exits_2_with_one_paragraph(built, plant, tmp_path, capsys,
-                                                               kind):
-    make, message = CASES[kind]
+@pytest.mark.parametrize(("kind", "message"), [
+    ("truncated", "truncated or corrupt"),
+    ("entities", "DTD or entities"),
+    # a replacement is checked against the plant's contract first, which it lists
+    ("fmi1", "FMI version is '1.0'; the contract expects FMI 2.0"),
+    ("model-exchange", "ModelExchange only; the contract expects Co-Simulation"),
+])
+def test_cli_replace_with_a_bad_fmu_exits_2_with_a_clear_error(built, plant, tmp_path, capsys,
+                                                               kind, message):
+    make, _ = CASES[kind]
     path = make(plant, tmp_path)
     code = main(["run", "--fmus", str(built), "--case", "abc-ssmo", "--out",
                  str(tmp_path / "out"), "--replace", f"plant={path}", "--no-figures"])
     assert code == 2
     err = capsys.readouterr().err
-    assert message.replace("\\", "") in err and str(path) in err and "Traceback" not in err
+    assert message in err and str(path) in err and "Traceback" not in err
     assert not (tmp_path / "out" / "abc-ssmo").exists()
 
 
