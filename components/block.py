@@ -119,6 +119,18 @@ class Var:
             )
         return number
 
+    def fmi_description(self, group: str) -> str:
+        """The FMU variable description: for a parameter, with what it accepts."""
+        text = self.description
+        if group == "parameter":
+            if self.choices:
+                text += f" (one of: {', '.join(self.choices)})"
+            if self.min is not None or self.max is not None:
+                text += f" ({self.range_text()})"
+            if self.unit and self.kind != "real":
+                text += f" [{self.unit}]"
+        return text.strip()
+
     def range_text(self) -> str:
         lo = "(" if self.open_min or self.min is None else "["
         hi = ")" if self.open_max or self.max is None else "]"

@@ -340,14 +340,7 @@ class BlockSlave(Fmi2Slave):
                 extras["min"] = fmt(var.min)
             if var.max is not None:
                 extras["max"] = fmt(var.max)
-        text = var.description
-        if group == "parameter":
-            if var.choices:
-                text += f" (one of: {', '.join(var.choices)})"
-            if var.min is not None or var.max is not None:
-                text += f" ({var.range_text()})"
-            if var.unit and kind != "real":
-                text += f" [{var.unit}]"
+        text = var.fmi_description(group)
         options: dict[str, Any] = {
             "parameter": {"causality": Fmi2Causality.parameter,
                           "variability": Fmi2Variability.fixed, "initial": Fmi2Initial.exact},

@@ -269,19 +269,6 @@ def _interface_table(layout: Sequence[tuple[str, Var]]) -> str:
     return "\n".join(lines)
 
 
-def _description(group: str, var: Var) -> str:
-    """The variable description, as fmus/_slave.py writes it for the pythonfmu FMU."""
-    text = var.description
-    if group == "parameter":
-        if var.choices:
-            text += f" (one of: {', '.join(var.choices)})"
-        if var.min is not None or var.max is not None:
-            text += f" ({var.range_text()})"
-        if var.unit and var.kind != "real":
-            text += f" [{var.unit}]"
-    return text.strip()
-
-
 def _model_description(layout: Sequence[tuple[str, Var]], guid: str, model_id: str,
                        sources: Sequence[str], digest: str) -> bytes:
     doc = (Plant.__doc__ or sys.modules[Plant.__module__].__doc__ or "").strip()
@@ -342,7 +329,7 @@ def _model_description(layout: Sequence[tuple[str, Var]], guid: str, model_id: s
         index[var.name] = str(vr + 1)
         kind = var.kind if group == "parameter" else "real"
         attrs = {"name": var.name, "valueReference": str(vr)}
-        description = _description(group, var)
+        description = var.fmi_description(group)
         if description:
             attrs["description"] = description
         typed: dict[str, str] = {}
