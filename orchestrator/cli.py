@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -190,3 +191,18 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted; results written so far are on disk", file=sys.stderr)
         return 130
+
+
+def entry() -> None:
+    """The console script: run :func:`main`, then leave without interpreter finalization.
+
+    Every result is written and closed by the time ``main`` returns.  What follows would
+    only finalize the interpreter, and pythonfmu's library (loaded by the FMUs) can crash
+    there (its embedded interpreter is finalized from a worker thread), which would turn
+    a finished run into a failed exit status.
+    """
+    code = main()
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)

@@ -37,3 +37,28 @@ def built(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmus")
     build_all(out)
     return out
+
+
+_EXIT = {"status": None}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT["status"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Leave without interpreter finalization once pytest has reported everything.
+
+    The tests load pythonfmu FMUs into this process; pythonfmu's library can crash while
+    the interpreter finalizes (seen as 'corrupted double-linked list'), which would turn a
+    green run into a failed exit status after the summary.  Set TRACKCOSIM_FULL_EXIT=1 to
+    finalize normally (e.g. to look for such crashes)."""
+    import os
+    import sys
+
+    if _EXIT["status"] is None or os.environ.get("TRACKCOSIM_FULL_EXIT") == "1":
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(_EXIT["status"])
