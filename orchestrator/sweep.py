@@ -285,12 +285,12 @@ class _DaskPool:
     def results(self, tasks: list[dict[str, Any]]):
         """Yield (task, row) as runs finish.
 
-        A dying worker must take down only the run it was running.  With more runs than
-        twice the worker threads, every run is submitted at once: the runs form one task
-        group, which the scheduler queues on its side and hands out one per worker thread
-        as threads free up (worker-saturation 1.0 on our LocalCluster).  With fewer runs the
-        scheduler would place them all on workers at once, so then at most one run per
-        worker thread is in flight and the next one is submitted as one finishes.
+        A dying worker must take down only the run it was running, so at most one run per
+        worker thread is in flight: the next one is submitted as one finishes (a run takes
+        about a second; the round trip costs milliseconds).  Submitting everything at once
+        let the scheduler hand a second run to a worker that then died, and that run was
+        lost with it (seen once in CI).  While a dead worker is being replaced the count
+        of threads can read high for a moment; it never exceeds the count at the start.
         """
         from distributed import as_completed
 
@@ -306,16 +306,14 @@ class _DaskPool:
                 running[fut.key] = (fut, task)
                 done.add(fut)
 
-        slots = self._slots()
-        if len(tasks) > 2 * slots:
-            slots = len(tasks)
+        most = slots = self._slots()
         submit(slots)
         try:
             for fut, result in done:
                 _, task = running.pop(fut.key)
-                if not isinstance(result, dict) and slots < len(tasks):
+                if not isinstance(result, dict):
                     # workers come and go (a dead one is restarted by its nanny)
-                    slots = self._slots()
+                    slots = min(most, self._slots())
                 submit(slots)
                 if isinstance(result, dict):
                     row = result
