@@ -22,15 +22,15 @@ import tempfile
 import time
 import uuid
 import zipfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
 from .errors import TrackcosimError
 
 __all__ = ["BUNDLE_FORMAT", "REAL_SUFFIX", "RUNTIME_FILE", "SHIM_DIR", "BuildError",
-           "build_block_fmu", "bundle_digest", "find_c_compiler", "python_runtime",
-           "shim_library"]
+           "build_block_fmu", "bundle_digest", "content_digest", "find_c_compiler",
+           "python_runtime", "shim_library"]
 
 log = logging.getLogger(__name__)
 
@@ -90,7 +90,8 @@ def _collect(bundle: Mapping[str, Path]) -> dict[str, list[tuple[str, bytes]]]:
     return {name: _package_files(name, Path(bundle[name])) for name in sorted(bundle)}
 
 
-def _digest(parts: list[bytes]) -> str:
+def content_digest(parts: Sequence[bytes]) -> str:
+    """SHA-256 (hex) of ``parts``, each length-prefixed so that no two lists collide."""
     h = hashlib.sha256()
     for part in parts:
         h.update(len(part).to_bytes(8, "little"))
@@ -116,7 +117,7 @@ def _bundle_digest(files: Mapping[str, list[tuple[str, bytes]]], slave_base: Pat
         parts.append(name.encode())
         for rel, data in files[name]:
             parts += [rel.encode(), data]
-    return _digest(parts)
+    return content_digest(parts)
 
 
 # -- import rewriting -----------------------------------------------------------------------------
@@ -215,7 +216,7 @@ def _stage(stage: Path, script: Path, files: dict[str, list[tuple[str, bytes]]],
 
     script_source = script.read_bytes()
     stem = re.sub(r"\W", "_", script.stem).strip("_").lower() or "slave"
-    module = f"trackcosim_{stem}_{_digest([digest.encode(), script_source])[:12]}"
+    module = f"trackcosim_{stem}_{content_digest([digest.encode(), script_source])[:12]}"
     package = stage / tag
     package.mkdir()
     (package / "__init__.py").write_bytes(_INIT_TEXT)
@@ -328,7 +329,7 @@ def shim_library(cache_dir: Path | None = None) -> tuple[bytes, dict[str, bytes]
     command = [compiler, *SHIM_CFLAGS, "-o", "tc_shim.so", "tc_shim.c", *SHIM_LIBS]
     version = subprocess.run([compiler, "--version"], capture_output=True, text=True,
                              check=False).stdout.splitlines()[:1]
-    key = _digest([SHIM_FORMAT.encode(), " ".join(command[1:]).encode(), compiler.encode(),
+    key = content_digest([SHIM_FORMAT.encode(), " ".join(command[1:]).encode(), compiler.encode(),
                    *(v.encode() for v in version),
                    *(p for name in sorted(sources) for p in (name.encode(), sources[name]))])
     if key in _SHIM_MEMO:
@@ -461,7 +462,8 @@ def _postprocess(built: Path, *, module: str, tag: str, digest: str, model_name:
 
     root.set("guid", "")
     entries["modelDescription.xml"] = xml_bytes()
-    content = _digest([p for name in sorted(entries) for p in (name.encode(), entries[name])])
+    content = content_digest([p for name in sorted(entries)
+                              for p in (name.encode(), entries[name])])
     guid = uuid.uuid5(uuid.NAMESPACE_URL, f"urn:trackcosim:fmu:{content}")
     root.set("guid", f"{{{guid}}}")
     entries["modelDescription.xml"] = xml_bytes()

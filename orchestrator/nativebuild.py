@@ -19,7 +19,6 @@ The FMU needs no Python at run time: the binary depends on libc and libm only.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
 import os
@@ -39,6 +38,7 @@ from components.block import Var
 from components.plant import Plant
 from components.units import base_unit
 
+from .build import content_digest
 from .errors import TrackcosimError
 
 __all__ = [
@@ -391,14 +391,6 @@ def _build_description(model_id: str, sources: Sequence[str]) -> bytes:
     return ET.tostring(root, encoding="UTF-8", xml_declaration=True) + b"\n"
 
 
-def _digest(parts: Sequence[bytes]) -> str:
-    h = hashlib.sha256()
-    for part in parts:
-        h.update(len(part).to_bytes(8, "little"))
-        h.update(part)
-    return h.hexdigest()
-
-
 def c_sources(model_id: str = MODEL_IDENTIFIER,
               native_dir: Path = NATIVE_DIR) -> tuple[str, dict[str, bytes]]:
     """``(guid, {file name: bytes})``: every file of the FMU's ``sources/`` folder.
@@ -418,7 +410,7 @@ def c_sources(model_id: str = MODEL_IDENTIFIER,
     layout = _layout()
     _check_declarations(layout, files[MODEL_SOURCE].decode("utf-8"))
     names = sorted([*files, *GENERATED])
-    digest = _digest([BUILD_FORMAT.encode(), model_id.encode(),
+    digest = content_digest([BUILD_FORMAT.encode(), model_id.encode(),
                       *(p for n in sorted(files) for p in (n.encode(), files[n]))])
 
     def render(guid: str) -> dict[str, bytes]:
@@ -430,7 +422,7 @@ def c_sources(model_id: str = MODEL_IDENTIFIER,
         }
 
     blank = render("")
-    content = _digest([digest.encode(), *(p for n in sorted(blank) for p in (n.encode(),
+    content = content_digest([digest.encode(), *(p for n in sorted(blank) for p in (n.encode(),
                                                                           blank[n]))])
     guid = f"{{{uuid.uuid5(uuid.NAMESPACE_URL, f'urn:trackcosim:native-fmu:{content}')}}}"
     files.update(render(guid))
